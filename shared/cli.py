@@ -12,8 +12,8 @@ import sys
 
 # subcommand -> (implementation "module:function", one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "up": ("shared.launcher:main", "start the whole stack as local processes and wait until all are live"),
-    "status": ("shared.launcher:status_main", "list the live services of a run"),
+    "up": ("shared.launcher:up", "start the whole stack as local processes and wait until all are live"),
+    "status": ("shared.launcher:status", "list the live services of a run"),
     "demos": ("sim.demos:main", "generate scripted-expert task or skill demonstrations"),
     "dataset": ("shared.dataset.cli:main", "inspect or validate a dataset (info | validate)"),
     "view": ("services.recorder.visualize:main", "write or open a Rerun recording of a stored episode"),
@@ -21,18 +21,18 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 
 def _usage() -> str:
-    from shared.services import SERVICE_MODULES
+    from shared.services import SERVICES
 
-    width = max(len(n) for n in [*SUBCOMMANDS, *SERVICE_MODULES])
+    width = max(len(n) for n in [*SUBCOMMANDS, *SERVICES])
     lines = ["usage: skillshot <command> [options]", "", "commands:"]
     lines += [f"  {name:<{width}}  {help_}" for name, (_, help_) in SUBCOMMANDS.items()]
     lines += ["", "services (each also runs as `python -m services.<name>`):"]
-    lines += [f"  {name:<{width}}  {help_}" for name, (_, help_) in SERVICE_MODULES.items()]
+    lines += [f"  {name:<{width}}  {entry.help}" for name, entry in SERVICES.items()]
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from shared.services import SERVICE_MODULES
+    from shared.services import SERVICES
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     command, rest = argv[0], argv[1:]
     if command in SUBCOMMANDS:
         target = SUBCOMMANDS[command][0]
-    elif command in SERVICE_MODULES:
-        target = f"{SERVICE_MODULES[command][0]}.__main__:main"
+    elif command in SERVICES:
+        target = f"{SERVICES[command].module}.__main__:main"
     else:
         print(f"skillshot: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
         return 2

@@ -1,7 +1,24 @@
-"""The one list of skillshot's services: the launcher, the CLI and compose.yaml's test read it."""
+"""The one list of skillshot's services. The CLI, the local launcher (`skillshot up`) and
+the test that checks compose.yaml all read this table, so they cannot drift apart."""
 
 from __future__ import annotations
 
-# service name -> (python package that runs it with `python -m`, one-line role)
-SERVICE_MODULES: dict[str, tuple[str, str]] = {
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ServiceEntry:
+    """How one service runs in the default stack."""
+
+    module: str  # python package run with `python -m <module>` (and `skillshot <name>`)
+    help: str  # one-line role, shown by `skillshot --help`
+    args: tuple[str, ...] = ()  # extra flags the default stack passes (beyond run id / endpoints)
+    gpu: bool = False  # wants a GPU reservation in compose.yaml
+    instance: str = "0"  # instance name in the default stack
+
+
+SERVICES: dict[str, ServiceEntry] = {
+    "router": ServiceEntry("services.router", "Zenoh router: every other service connects to it"),
 }
+
+ROUTER = "router"

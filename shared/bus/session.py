@@ -1,0 +1,385 @@
+"""The Bus: one Zenoh session per process, with typed request/reply, pub/sub, latched
+topics and liveliness. This package is the only place in skillshot that imports zenoh.
+
+Threading contract: handlers and callbacks run on Zenoh's receive threads. Keep them short
+(decode, hand off, reply); a server whose work is long passes ``workers > 0`` to
+:meth:`Bus.serve` so the receive thread is never blocked.
+
+Never fork a process after opening a Bus (Zenoh's threads do not survive fork): start
+children with ``subprocess`` or the ``spawn`` multiprocessing context.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, TypeVar
+
+import zenoh
+
+from shared.bus.config import BusConfig
+from shared.errors import (
+    RemoteError,
+    RequestTimeout,
+    ServiceUnavailable,
+    StreamOverflow,
+    WireError,
+)
+from shared.keys import Keys
+from shared.messages import ErrorReply, Message, decode, encode
+
+log = logging.getLogger("skillshot.bus")
+
+M = TypeVar("M", bound=Message)
+R = TypeVar("R", bound=Message)
+
+DEFAULT_TIMEOUT_S = 5.0
+
+
+def _zenoh_config(config: BusConfig) -> zenoh.Config:
+    zconf = zenoh.Config()
+    for path, value in config.to_json5_items().items():
+        zconf.insert_json5(path, value)
+    return zconf
+
+
+class Client:
+    """A typed request client for one key, declared once and reused (a Zenoh querier).
+
+    ``call`` raises :class:`ServiceUnavailable` when no server is at the key,
+    :class:`RequestTimeout` when one exists but does not answer in ``timeout`` seconds, and
+    :class:`RemoteError` when the server's handler failed.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, reply_type: type[R], service: str, timeout: float):
+        if timeout <= 0:
+            raise ValueError(f"timeout must be positive, got {timeout}")
+        self.key, self.reply_type, self.service, self.timeout = key, reply_type, service, timeout
+        self._querier = session.declare_querier(
+            key, target=zenoh.QueryTarget.BEST_MATCHING, timeout=timeout,
+            consolidation=zenoh.ConsolidationMode.NONE,
+        )
+
+    def call(self, request: Message) -> R:
+        payload = encode(request)
+        started = time.monotonic()
+        for reply in self._querier.get(payload=payload):
+            if reply.ok is not None:
+                message = decode(reply.ok.payload.to_bytes(), self.reply_type)
+            else:
+                message = self._error_of(reply.err.payload.to_bytes(), started)
+            if isinstance(message, ErrorReply):
+                raise RemoteError(message.service or self.service, message.kind, message.message, message.field)
+            return message
+        if time.monotonic() - started >= 0.9 * self.timeout:
+            raise RequestTimeout(self.key, self.service, self.timeout)
+        # No reply well before the timeout: nothing is serving the key, or it just died.
+        raise ServiceUnavailable(self.key, self.service)
+
+    def _error_of(self, payload: bytes, started: float) -> ErrorReply:
+        """An error reply is ours (an encoded ErrorReply) or Zenoh's own (e.g. its query timeout)."""
+        try:
+            return decode(payload, ErrorReply)
+        except WireError:
+            if time.monotonic() - started >= 0.9 * self.timeout:
+                raise RequestTimeout(self.key, self.service, self.timeout) from None
+            text = payload.decode("utf-8", errors="replace")
+            return ErrorReply(service=self.service, kind="ZenohError", message=text)
+
+    @property
+    def available(self) -> bool:
+        """Whether a server is currently declared at the key."""
+        return self._querier.matching_status
+
+    def wait_available(self, timeout: float) -> bool:
+        """Poll until a server is declared at the key or ``timeout`` passes."""
+        deadline = time.monotonic() + timeout
+        while not self._querier.matching_status:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    def close(self) -> None:
+        self._querier.undeclare()
+
+
+class Subscription:
+    """Messages of one type from one key.
+
+    ``mode="latest"`` keeps only the newest sample (camera streams: a slow consumer sees
+    fresh frames, never a backlog). ``mode="queue"`` keeps every sample in a bounded queue; if
+    it fills, the next :meth:`recv` raises :class:`StreamOverflow` (samples were lost and the
+    consumer must know). Malformed samples are logged and counted, never delivered.
+    """
+
+    def __init__(self, key: str, message_type: type[M], mode: str, capacity: int):
+        if mode not in ("latest", "queue"):
+            raise ValueError(f"subscription mode {mode!r} must be 'latest' or 'queue'")
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        self.key, self.message_type, self.mode, self.capacity = key, message_type, mode, capacity
+        self._queue: queue.Queue = queue.Queue(maxsize=1 if mode == "latest" else capacity)
+        self._overflowed = False
+        self.malformed = 0
+        self._subscriber: Any = None
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            message = decode(sample.payload.to_bytes(), self.message_type)
+        except WireError as exc:
+            self.malformed += 1
+            log.warning("dropping malformed sample on %s: %s", sample.key_expr, exc)
+            return
+        if self.mode == "latest":
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                pass
+            self._queue.put_nowait(message)
+            return
+        try:
+            self._queue.put_nowait(message)
+        except queue.Full:
+            self._overflowed = True
+
+    def recv(self, timeout: float | None = None) -> M:
+        """The next message; raises TimeoutError after ``timeout`` s, StreamOverflow on loss."""
+        if self._overflowed:
+            raise StreamOverflow(self.key, self.capacity)
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            raise TimeoutError(f"no message on {self.key!r} within {timeout} s") from None
+
+    def poll(self) -> M | None:
+        """The next message if one is waiting, else None."""
+        if self._overflowed:
+            raise StreamOverflow(self.key, self.capacity)
+        try:
+            return self._queue.get_nowait()
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        if self._subscriber is not None:
+            self._subscriber.undeclare()
+            self._subscriber = None
+
+
+class Publisher:
+    """Typed publisher. ``lossless`` blocks on congestion instead of dropping (events, actions);
+    the default drops under congestion, which is right for camera frames."""
+
+    def __init__(self, session: zenoh.Session, key: str, lossless: bool, express: bool):
+        self.key = key
+        self._publisher = session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP,
+            reliability=zenoh.Reliability.RELIABLE if lossless else zenoh.Reliability.BEST_EFFORT,
+            express=express,
+        )
+
+    def put(self, message: Message) -> None:
+        self._publisher.put(encode(message))
+
+    def close(self) -> None:
+        self._publisher.undeclare()
+
+
+class LatchedPublisher(Publisher):
+    """A publisher whose last message is also served to late joiners (checkpoints)."""
+
+    def __init__(self, session: zenoh.Session, key: str):
+        super().__init__(session, key, lossless=True, express=False)
+        self._last: bytes | None = None
+        self._lock = threading.Lock()
+        self._queryable = session.declare_queryable(key, self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        with query:
+            with self._lock:
+                last = self._last
+            if last is not None:
+                query.reply(self.key, last)
+
+    def put(self, message: Message) -> None:
+        payload = encode(message)
+        with self._lock:
+            self._last = payload
+        self._publisher.put(payload)
+
+    def close(self) -> None:
+        self._queryable.undeclare()
+        super().close()
+
+
+class Bus:
+    """A process's connection to skillshot's bus, scoped to one run's keys."""
+
+    def __init__(self, config: BusConfig, run_id: str):
+        self.config = config
+        self.keys = Keys(run_id)
+        self._session = zenoh.open(_zenoh_config(config))
+        self._closables: list[Any] = []
+        self._pools: list[ThreadPoolExecutor] = []
+        self._closed = False
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def zid(self) -> str:
+        return str(self._session.zid())
+
+    def connected_peers(self) -> dict[str, list[str]]:
+        """Zenoh ids of the routers and peers this session is connected to."""
+        info = self._session.info
+        return {"routers": [str(z) for z in info.routers_zid()], "peers": [str(z) for z in info.peers_zid()]}
+
+    # --- request / reply -----------------------------------------------------------------
+
+    def serve(
+        self,
+        key: str,
+        handler: Callable[[M], Message],
+        request_type: type[M],
+        service: str,
+        workers: int = 0,
+    ) -> None:
+        """Answer requests at ``key`` with ``handler(request) -> reply``.
+
+        A request that fails to decode, or a handler that raises, gets an :class:`ErrorReply`
+        naming the problem; the server keeps serving. ``workers=0`` runs the handler on
+        Zenoh's receive thread (lowest latency, for sub-millisecond handlers); ``workers>0``
+        hands requests to a thread pool (for handlers that take long).
+        """
+        def answer(query: zenoh.Query) -> None:
+            with query:
+                try:
+                    payload = query.payload
+                    if payload is None:
+                        raise WireError("request has no payload")
+                    request = decode(payload.to_bytes(), request_type)
+                    reply = handler(request)
+                    query.reply(key, encode(reply))
+                except Exception as exc:  # every failure goes back to the caller as a typed reply
+                    if not isinstance(exc, WireError):
+                        log.exception("%s handler at %s failed", service, key)
+                    error = ErrorReply(service=service, kind=type(exc).__name__, message=str(exc),
+                                       field=getattr(exc, "field", None) if isinstance(exc, WireError) else None)
+                    query.reply_err(encode(error))
+
+        if workers > 0:
+            pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"serve-{service}")
+            self._pools.append(pool)
+            on_query: Callable[[zenoh.Query], None] = lambda q: pool.submit(answer, q)  # noqa: E731
+        else:
+            on_query = answer
+        self._closables.append(self._session.declare_queryable(key, on_query))
+
+    def client(self, key: str, reply_type: type[R], service: str, timeout: float = DEFAULT_TIMEOUT_S) -> Client:
+        client = Client(self._session, key, reply_type, service, timeout)
+        self._closables.append(client)
+        return client
+
+    # --- pub / sub -----------------------------------------------------------------------
+
+    def publisher(self, key: str, lossless: bool = False, express: bool = True) -> Publisher:
+        publisher = Publisher(self._session, key, lossless=lossless, express=express)
+        self._closables.append(publisher)
+        return publisher
+
+    def latched_publisher(self, key: str) -> LatchedPublisher:
+        publisher = LatchedPublisher(self._session, key)
+        self._closables.append(publisher)
+        return publisher
+
+    def subscribe(self, key: str, message_type: type[M], mode: str = "latest", capacity: int = 1024) -> Subscription:
+        subscription = Subscription(key, message_type, mode, capacity)
+        subscription._subscriber = self._session.declare_subscriber(key, subscription._on_sample)
+        self._closables.append(subscription)
+        return subscription
+
+    def on_message(self, key: str, message_type: type[M], callback: Callable[[M], None]) -> None:
+        """Call ``callback(message)`` on Zenoh's thread for every valid message at ``key``."""
+        def deliver(sample: zenoh.Sample) -> None:
+            try:
+                message = decode(sample.payload.to_bytes(), message_type)
+            except WireError as exc:
+                log.warning("dropping malformed sample on %s: %s", sample.key_expr, exc)
+                return
+            try:
+                callback(message)
+            except Exception:
+                log.exception("callback for %s failed", key)
+
+        self._closables.append(self._session.declare_subscriber(key, deliver))
+
+    def latest_latched(self, key: str, message_type: type[M], timeout: float = 1.0) -> M | None:
+        """The last message a :class:`LatchedPublisher` put at ``key``, or None if none yet."""
+        for reply in self._session.get(key, timeout=timeout):
+            if reply.ok is not None:
+                try:
+                    return decode(reply.ok.payload.to_bytes(), message_type)
+                except WireError as exc:
+                    log.warning("ignoring malformed latched value at %s: %s", key, exc)
+        return None
+
+    def follow_latched(self, key: str, message_type: type[M], callback: Callable[[M], None],
+                       timeout: float = 1.0) -> None:
+        """Deliver the current latched value (if any) and every later one to ``callback``."""
+        self.on_message(key, message_type, callback)
+        current = self.latest_latched(key, message_type, timeout)
+        if current is not None:
+            callback(current)
+
+    # --- liveliness ----------------------------------------------------------------------
+
+    def declare_alive(self, role: str, instance: str) -> None:
+        """Announce this process as ``role/instance`` until the session closes or dies."""
+        self._closables.append(self._session.liveliness().declare_token(self.keys.alive(role, instance)))
+
+    def alive(self, timeout: float = 1.0) -> list[tuple[str, str]]:
+        """Live ``(role, instance)`` pairs of this run."""
+        found = []
+        for reply in self._session.liveliness().get(self.keys.all_alive(), timeout=timeout):
+            if reply.ok is not None:
+                parsed = self.keys.parse_alive(str(reply.ok.key_expr))
+                if parsed:
+                    found.append(parsed)
+        return sorted(set(found))
+
+    def watch_alive(self, callback: Callable[[str, str, bool], None]) -> None:
+        """``callback(role, instance, alive)`` for every service that appears or dies (history included)."""
+        def deliver(sample: zenoh.Sample) -> None:
+            parsed = self.keys.parse_alive(str(sample.key_expr))
+            if parsed:
+                callback(parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT)
+
+        self._closables.append(
+            self._session.liveliness().declare_subscriber(self.keys.all_alive(), deliver, history=True)
+        )
+
+    # --- lifecycle -----------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Undeclare everything and close the session; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        for closable in reversed(self._closables):
+            try:
+                closable.undeclare() if hasattr(closable, "undeclare") else closable.close()
+            except Exception:  # a peer may already be gone; closing must still finish
+                log.debug("error while closing %r", closable, exc_info=True)
+        for pool in self._pools:
+            pool.shutdown(wait=False, cancel_futures=True)
+        self._session.close()

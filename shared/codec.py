@@ -1,0 +1,74 @@
+"""msgpack with numpy arrays as raw bytes + dtype + shape. Never pickle.
+
+An array travels as the map ``{"__ndarray__": true, "dtype": "<f4", "shape": [16, 7],
+"data": <bytes>}``: readable from any language with a msgpack library, zero-copy on
+decode (the array is a read-only view of the payload). Only fixed-size numeric and bool
+dtypes are accepted; object, string and structured dtypes are refused because they would
+need pickle or a second schema.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from shared.errors import WireError
+
+_ARRAY_TAG = "__ndarray__"
+# Explicit allow-list: byte order is always written little-endian.
+ALLOWED_DTYPES = frozenset(
+    np.dtype(d).str
+    for d in ("bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64", "int64",
+              "float16", "float32", "float64")
+)
+
+
+def _encode_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        dtype = obj.dtype.newbyteorder("<") if obj.dtype.byteorder == ">" else obj.dtype
+        if dtype.str not in ALLOWED_DTYPES:
+            raise WireError(f"array dtype {obj.dtype} cannot be sent (allowed: numeric and bool)")
+        arr = np.require(obj, dtype=dtype, requirements="C")
+        return {_ARRAY_TAG: True, "dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.data}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise WireError(f"cannot encode a value of type {type(obj).__name__}")
+
+
+def _decode_hook(obj: dict) -> Any:
+    if obj.get(_ARRAY_TAG) is not True:
+        return obj
+    dtype, shape, data = obj.get("dtype"), obj.get("shape"), obj.get("data")
+    if dtype not in ALLOWED_DTYPES:
+        raise WireError(f"array dtype {dtype!r} is not allowed")
+    if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
+        raise WireError(f"array shape {shape!r} is not a list of non-negative ints")
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise WireError("array data is not bytes")
+    expected = math.prod(shape) * np.dtype(dtype).itemsize
+    if len(data) != expected:
+        raise WireError(f"array data has {len(data)} bytes, dtype {dtype} and shape {shape} need {expected}")
+    return np.frombuffer(data, dtype=dtype).reshape(tuple(shape))
+
+
+def packb(obj: Any) -> bytes:
+    """Encode ``obj`` (dicts, lists, scalars, str, bytes, numpy arrays) to msgpack bytes."""
+    try:
+        return msgpack.packb(obj, default=_encode_default, use_bin_type=True)
+    except WireError:
+        raise
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise WireError(f"cannot encode payload: {exc}") from exc
+
+
+def unpackb(data: bytes | bytearray | memoryview) -> Any:
+    """Decode msgpack bytes produced by :func:`packb`; any malformed input raises WireError."""
+    try:
+        return msgpack.unpackb(data, object_hook=_decode_hook, raw=False, strict_map_key=True)
+    except WireError:
+        raise
+    except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError) as exc:
+        raise WireError(f"payload is not valid msgpack ({type(exc).__name__}: {exc})") from exc

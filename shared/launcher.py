@@ -1,0 +1,206 @@
+"""`skillshot up` and `skillshot status`: the stack as local processes, no Docker needed.
+
+`up` starts the router, then every other service of :data:`shared.services.SERVICES` as
+``python -m services.<name>`` connected to it, prefixes their logs, and waits until each
+has declared its liveliness token. A service that exits or stays silent past the timeout
+is named and the whole stack is stopped (exit 1). With ``--check`` it stops the stack once
+all are live (a health check); otherwise it runs until Ctrl-C / SIGTERM and reports any
+service that dies.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+from shared.bus import DEFAULT_ROUTER_PORT, Bus, BusConfig
+from shared.messages import Command, Reply
+from shared.service import info_key
+from shared.services import ROUTER, SERVICES
+
+STOP_GRACE_S = 5.0
+
+
+@dataclass
+class Launched:
+    """One child process of the stack and the tail of its log."""
+
+    name: str
+    instance: str
+    process: subprocess.Popen
+    tail: deque = field(default_factory=lambda: deque(maxlen=20))
+
+
+def _pump_logs(child: Launched, width: int) -> None:
+    assert child.process.stdout is not None
+    for line in child.process.stdout:
+        child.tail.append(line.rstrip())
+        sys.stdout.write(f"{child.name:>{width}} | {line}")
+        sys.stdout.flush()
+
+
+def _command(name: str, run_id: str, router: str, host: str) -> list[str]:
+    entry = SERVICES[name]
+    cmd = [sys.executable, "-m", entry.module, "--run-id", run_id, "--instance", entry.instance]
+    if name == ROUTER:
+        cmd += ["--listen", router]
+    else:
+        cmd += ["--connect", router, "--listen", f"tcp/{host}:0"]
+    return cmd + list(entry.args)
+
+
+class Stack:
+    """The running children; :meth:`stop` ends them all (TERM, then KILL after a grace period)."""
+
+    def __init__(self) -> None:
+        self.children: list[Launched] = []
+
+    def start(self, name: str, cmd: list[str], width: int) -> Launched:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                   env=env, start_new_session=True)
+        child = Launched(name, SERVICES[name].instance, process)
+        threading.Thread(target=_pump_logs, args=(child, width), daemon=True).start()
+        self.children.append(child)
+        return child
+
+    def exited(self) -> list[Launched]:
+        return [c for c in self.children if c.process.poll() is not None]
+
+    def stop(self) -> None:
+        for child in reversed(self.children):
+            if child.process.poll() is None:
+                child.process.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for child in self.children:
+            try:
+                child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                print(f"{child.name} did not stop within {STOP_GRACE_S:.0f} s; killing it", file=sys.stderr)
+                child.process.kill()
+                child.process.wait()
+
+
+def _wait_live(bus: Bus, stack: Stack, expected: set[tuple[str, str]], timeout: float) -> set[tuple[str, str]]:
+    """Block until every expected (role, instance) is live; returns those still missing."""
+    live: set[tuple[str, str]] = set()
+    lock = threading.Condition()
+
+    def on_change(role: str, instance: str, alive: bool) -> None:
+        with lock:
+            (live.add if alive else live.discard)((role, instance))
+            lock.notify_all()
+
+    bus.watch_alive(on_change)
+    deadline = time.monotonic() + timeout
+    with lock:
+        while not expected <= live and time.monotonic() < deadline:
+            if stack.exited():
+                break
+            lock.wait(timeout=0.05)
+        return expected - live
+
+
+def _report_failure(stack: Stack, missing: set[tuple[str, str]], timeout: float) -> None:
+    for child in stack.children:
+        code = child.process.poll()
+        if code is not None:
+            print(f"\nFAILED: {child.name} exited with code {code}. Last log lines:", file=sys.stderr)
+        elif (child.name, child.instance) in missing:
+            print(f"\nFAILED: {child.name} is running but not live after {timeout:.0f} s. Last log lines:",
+                  file=sys.stderr)
+        else:
+            continue
+        for line in child.tail:
+            print(f"    {line}", file=sys.stderr)
+
+
+def up(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="skillshot up", description="Start the skillshot stack locally.")
+    parser.add_argument("--run-id", default="default", help="run id namespacing every key")
+    parser.add_argument("--services", default=",".join(SERVICES),
+                        help=f"comma-separated services to start (default: all: {','.join(SERVICES)})")
+    parser.add_argument("--host", default="127.0.0.1", help="address the router and services listen on")
+    parser.add_argument("--port", type=int, default=DEFAULT_ROUTER_PORT, help="router port")
+    parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for all services to be live")
+    parser.add_argument("--check", action="store_true", help="exit 0 once every service is live (health check)")
+    args = parser.parse_args(argv)
+
+    names = [n.strip() for n in args.services.split(",") if n.strip()]
+    unknown = [n for n in names if n not in SERVICES]
+    if unknown:
+        parser.error(f"unknown service(s) {unknown}; known: {list(SERVICES)}")
+    router = f"tcp/{args.host}:{args.port}"
+    width = max(len(n) for n in names)
+    stack = Stack()
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    started = time.monotonic()
+    try:
+        if ROUTER in names:
+            stack.start(ROUTER, _command(ROUTER, args.run_id, router, args.host), width)
+        with Bus(BusConfig(mode="peer", connect=(router,), listen=(f"tcp/{args.host}:0",)), args.run_id) as bus:
+            for name in names:
+                if name != ROUTER:
+                    stack.start(name, _command(name, args.run_id, router, args.host), width)
+            expected = {(n, SERVICES[n].instance) for n in names}
+            missing = _wait_live(bus, stack, expected, args.timeout)
+            if missing or stack.exited():
+                _report_failure(stack, missing, args.timeout)
+                return 1
+            elapsed = time.monotonic() - started
+            print(f"\nskillshot up: all {len(names)} services live on run {args.run_id!r} in {elapsed:.2f} s "
+                  f"(router {router})")
+            _print_table(bus, sorted(expected))
+            if args.check:
+                return 0
+            print("Ctrl-C stops the stack.")
+            reported: set[str] = set()
+            while not stop.wait(0.5):
+                for child in stack.exited():
+                    if child.name not in reported:
+                        reported.add(child.name)
+                        print(f"\nWARNING: {child.name} exited with code {child.process.returncode}",
+                              file=sys.stderr)
+            return 0
+    finally:
+        stack.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        print("skillshot up: stack stopped")
+
+
+def _print_table(bus: Bus, members: list[tuple[str, str]]) -> None:
+    print(f"{'service':<12} {'instance':<10} {'pid':>8} {'uptime_s':>9}  version")
+    for role, instance in members:
+        try:
+            info = bus.client(info_key(bus, role, instance), Reply, role, timeout=2.0).call(Command(name="info")).data
+            print(f"{role:<12} {instance:<10} {info.get('pid', '?'):>8} {info.get('uptime_s', 0):>9.2f}  "
+                  f"{info.get('version', '?')}")
+        except Exception as exc:  # status must list what it can, even if one service misbehaves
+            print(f"{role:<12} {instance:<10} {'-':>8} {'-':>9}  info failed: {exc}")
+
+
+def status(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="skillshot status", description="List the live services of a run.")
+    parser.add_argument("--run-id", default="default", help="run id")
+    parser.add_argument("--connect", default=f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}", help="router endpoint")
+    parser.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for liveliness replies")
+    args = parser.parse_args(argv)
+    with Bus(BusConfig(mode="client", connect=(args.connect,)), args.run_id) as bus:
+        members = bus.alive(timeout=args.timeout)
+        if not members:
+            print(f"no live services on run {args.run_id!r} via {args.connect}")
+            return 1
+        print(f"{len(members)} live service(s) on run {args.run_id!r}:")
+        _print_table(bus, members)
+    return 0
+
+

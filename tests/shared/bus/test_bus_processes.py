@@ -1,0 +1,174 @@
+"""The bus between real processes on loopback: unique run id, multicast off, explicit endpoints."""
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from shared.bus import Bus, BusConfig
+from shared.errors import RemoteError, RequestTimeout, ServiceUnavailable, StreamOverflow
+from shared.messages import (
+    ActionChunk,
+    CheckpointAnnouncement,
+    Command,
+    Observation,
+    PolicyRequest,
+    Reply,
+)
+
+PEER = "tests/shared/bus/peer.py"
+
+
+def request(instruction="go", noise=None):
+    obs = Observation(robot_id="r0", step=0, time=0.0, cameras={"front": np.zeros((96, 96, 3), np.uint8)},
+                      state={"proprio": np.zeros(20, np.float32)})
+    return PolicyRequest(observation=obs, instruction=instruction, noise=noise)
+
+
+@pytest.fixture
+def peer(processes, run_id, port):
+    proc = processes.start(PEER, "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}")
+    processes.wait_for_line(proc, "ready")
+    return proc
+
+
+@pytest.fixture
+def bus(peer, run_id, port):
+    with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), run_id) as b:
+        yield b
+
+
+def policy_client(bus, timeout=2.0):
+    client = bus.client(bus.keys.policy("stack3"), ActionChunk, "policy", timeout=timeout)
+    assert client.wait_available(5.0)
+    return client
+
+
+def test_request_reply_round_trip(bus):
+    noise = np.random.default_rng(0).standard_normal((16, 7)).astype(np.float32)
+    chunk = policy_client(bus).call(request(noise=noise))
+    np.testing.assert_array_equal(chunk.actions, noise)
+    assert chunk.checkpoint == "c1"
+
+
+def test_handler_errors_come_back_typed_and_server_keeps_serving(bus):
+    client = policy_client(bus)
+    with pytest.raises(RemoteError, match="RuntimeError: kaboom") as err:
+        client.call(request("boom"))
+    assert err.value.kind == "RuntimeError"
+    wrong = bus.client(bus.keys.policy("stack3"), ActionChunk, "policy", timeout=2.0)
+    with pytest.raises(RemoteError, match="expected a policy_request") as err:
+        wrong.call(Command(name="not a policy request"))
+    assert err.value.kind == "WireError" and err.value.field == "type"
+    assert client.call(request()).actions.shape == (16, 7)
+
+
+def test_missing_server_is_reported_fast_naming_key_and_service(bus):
+    client = bus.client(bus.keys.value("stack3"), ActionChunk, "value", timeout=5.0)
+    started = time.monotonic()
+    with pytest.raises(ServiceUnavailable, match=r"no value service answered at 'skillshot/.*/srv/value/stack3/score'"):
+        client.call(request())
+    assert time.monotonic() - started < 1.0
+
+
+def test_slow_server_times_out_with_a_clear_error(bus):
+    client = policy_client(bus, timeout=0.5)
+    started = time.monotonic()
+    with pytest.raises(RequestTimeout, match="gave no reply within 0.5 s"):
+        client.call(request("sleep:2"))
+    assert time.monotonic() - started < 1.5
+
+
+def test_kill_9_of_server_fails_next_request_within_one_second(bus, peer):
+    client = policy_client(bus, timeout=5.0)
+    client.call(request())
+    os.kill(peer.pid, signal.SIGKILL)
+    peer.wait()
+    started = time.monotonic()
+    with pytest.raises(ServiceUnavailable):
+        client.call(request())
+    assert time.monotonic() - started < 1.0
+
+
+def test_lossless_stream_delivers_every_message_in_order(bus):
+    sub = bus.subscribe(bus.keys.obs("r0"), Observation, mode="queue", capacity=1000)
+    time.sleep(0.3)
+    control = bus.client(bus.keys.service_op("peer", "0", "publish"), Reply, "peer", timeout=5.0)
+    assert control.call(Command(name="publish", args={"n": 200})).data["sent"] == 200
+    steps = [sub.recv(timeout=5.0).step for _ in range(200)]
+    assert steps == list(range(200))
+
+
+def test_lossless_stream_overflow_is_an_error_not_silent_loss(bus):
+    sub = bus.subscribe(bus.keys.obs("r0"), Observation, mode="queue", capacity=5)
+    time.sleep(0.3)
+    control = bus.client(bus.keys.service_op("peer", "0", "publish"), Reply, "peer", timeout=5.0)
+    control.call(Command(name="publish", args={"n": 50}))
+    time.sleep(0.3)
+    with pytest.raises(StreamOverflow, match="overflowed its queue of 5"):
+        for _ in range(50):
+            sub.recv(timeout=1.0)
+
+
+def test_latest_only_stream_keeps_the_newest_and_drops_garbage(bus):
+    sub = bus.subscribe(bus.keys.obs("cam"), Observation, mode="latest")
+    time.sleep(0.3)
+    control = bus.client(bus.keys.service_op("peer", "0", "publish"), Reply, "peer", timeout=5.0)
+    control.call(Command(name="publish", args={"n": 30, "stream": "cam", "garbage": True}))
+    deadline = time.monotonic() + 3.0
+    latest = None
+    while time.monotonic() < deadline and (latest is None or latest.step != 29):
+        latest = sub.recv(timeout=1.0)
+    assert latest.step == 29
+    assert sub.malformed == 1
+    assert sub.poll() is None
+
+
+def test_late_joiner_gets_the_latched_checkpoint(bus):
+    time.sleep(0.2)
+    seen = []
+    bus.follow_latched(bus.keys.checkpoint("policy/stack3"), CheckpointAnnouncement, seen.append)
+    assert [c.checkpoint_id for c in seen] == ["c1"]
+    control = bus.client(bus.keys.service_op("peer", "0", "announce"), Reply, "peer", timeout=5.0)
+    control.call(Command(name="announce", args={"id": "c2"}))
+    deadline = time.monotonic() + 3.0
+    while len(seen) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert [c.checkpoint_id for c in seen] == ["c1", "c2"]
+    assert bus.latest_latched(bus.keys.checkpoint("policy/stack3"), CheckpointAnnouncement).checkpoint_id == "c2"
+
+
+def test_liveliness_discovers_and_detects_death(bus, peer):
+    changes = []
+    bus.watch_alive(lambda role, inst, alive: changes.append((role, inst, alive)))
+    assert ("peer", "0") in bus.alive()
+    deadline = time.monotonic() + 3.0
+    while ("peer", "0", True) not in changes and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert ("peer", "0", True) in changes
+    os.kill(peer.pid, signal.SIGKILL)
+    deadline = time.monotonic() + 3.0
+    while ("peer", "0", False) not in changes and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert ("peer", "0", False) in changes
+    assert ("peer", "0") not in bus.alive()
+
+
+def test_through_a_router_in_client_mode(processes, run_id, port):
+    router = processes.start("-m", "services.router", "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}")
+    processes.wait_for_line(router, "live on run")
+    endpoint = f"tcp/127.0.0.1:{port}"
+    server = processes.start(PEER, "--run-id", run_id, "--connect", endpoint, "--mode", "client")
+    processes.wait_for_line(server, "ready")
+    with Bus(BusConfig(mode="client", connect=(endpoint,)), run_id) as b:
+        assert policy_client(b).call(request()).actions.shape == (16, 7)
+        assert {("router", "0"), ("peer", "0")} <= set(b.alive())
+
+
+def test_other_runs_are_invisible(peer, port):
+    with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), "another-run") as b:
+        assert b.alive() == []
+        with pytest.raises(ServiceUnavailable):
+            b.client(b.keys.policy("stack3"), ActionChunk, "policy", timeout=1.0).call(request())

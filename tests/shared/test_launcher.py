@@ -1,0 +1,51 @@
+"""`skillshot up` / `skillshot status` as a user runs them."""
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+from shared.services import SERVICES
+
+
+def skillshot(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "shared.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_up_check_brings_every_service_live_and_stops(run_id, port):
+    result = skillshot("up", "--check", "--run-id", run_id, "--port", str(port))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert f"all {len(SERVICES)} services live" in result.stdout
+    for name in SERVICES:
+        assert f"\n{name} " in result.stdout
+    assert "stack stopped" in result.stdout
+
+
+def test_up_names_a_service_that_fails_to_start(run_id, port):
+    # The router's port is taken: it exits, and `up` must say so and exit non-zero.
+    with socket.socket() as squatter:
+        squatter.bind(("127.0.0.1", port))
+        squatter.listen()
+        result = skillshot("up", "--check", "--run-id", run_id, "--port", str(port), "--timeout", "20")
+    assert result.returncode == 1
+    assert "FAILED: router exited with code" in result.stderr
+
+
+def test_unknown_service_is_refused(run_id):
+    result = skillshot("up", "--services", "router,teleporter", "--run-id", run_id)
+    assert result.returncode == 2 and "teleporter" in result.stderr
+
+
+def test_status_lists_live_services_of_a_running_stack(processes, run_id, port):
+    up = processes.start("-m", "shared.cli", "up", "--run-id", run_id, "--port", str(port))
+    processes.wait_for_line(up, "Ctrl-C stops the stack", timeout=60)
+    result = skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "router" in result.stdout
+    up.send_signal(signal.SIGINT)
+    assert up.wait(timeout=20) == 0
+    time.sleep(0.2)
+    result = skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}", "--timeout", "0.5")
+    assert result.returncode == 1

@@ -1,0 +1,59 @@
+"""compose.yaml is valid per the Compose Specification and agrees with shared/services.py."""
+
+import importlib
+import os
+import re
+from pathlib import Path
+
+import pytest
+from compose_spec import PyCompose
+
+from shared.cli import SUBCOMMANDS
+from shared.services import ROUTER, SERVICES
+
+REPO = Path(__file__).resolve().parents[1]
+_VARIABLE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::?-([^}]*))?\}")
+
+
+def interpolate(text: str, env: dict[str, str]) -> str:
+    """Compose's ${VAR} / ${VAR:-default} substitution (what `docker compose` does before parsing)."""
+    return _VARIABLE.sub(lambda m: env.get(m.group(1)) or (m.group(2) or ""), text)
+
+
+@pytest.fixture(scope="module")
+def compose():
+    text = interpolate((REPO / "compose.yaml").read_text(), dict(os.environ))
+    return PyCompose.from_yaml(text).to_spec()
+
+
+def test_compose_validates_and_lists_exactly_the_services(compose):
+    assert set(compose.services) == set(SERVICES)
+
+
+def test_router_image_is_the_official_zenoh_1_10_and_overridable():
+    text = (REPO / "compose.yaml").read_text()
+    spec = PyCompose.from_yaml(interpolate(text, {})).to_spec()
+    assert spec.services[ROUTER].image == "eclipse/zenoh:1.10.2"
+    custom = PyCompose.from_yaml(interpolate(text, {"ZENOH_ROUTER_IMAGE": "localhost/zrouter"})).to_spec()
+    assert custom.services[ROUTER].image == "localhost/zrouter"
+
+
+def test_every_service_command_resolves_to_a_real_entry_point(compose):
+    for name, service in compose.services.items():
+        module = importlib.import_module(f"{SERVICES[name].module}.__main__")
+        assert callable(module.main), f"{name}: {SERVICES[name].module}.__main__ has no main()"
+        if name == ROUTER:
+            continue
+        command = list(service.command or [])
+        assert command and command[0] == name, f"{name}: command {command} must start with `{name}`"
+        assert command[0] not in SUBCOMMANDS
+
+
+def test_services_join_through_the_router_and_share_the_volumes(compose):
+    for name, service in compose.services.items():
+        if name == ROUTER:
+            continue
+        env = service.environment if isinstance(service.environment, dict) else dict(
+            e.split("=", 1) for e in service.environment)
+        assert env["SKILLSHOT_CONNECT"] == "tcp/router:7447"
+        assert "router" in (service.depends_on or {})
