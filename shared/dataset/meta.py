@@ -26,6 +26,14 @@ from shared.dataset.layout import (
 )
 from shared.dataset.stats import STAT_NAMES, Stats
 
+ARROW_DTYPES = {"float32": pa.float32(), "int64": pa.int64(), "bool": pa.bool_(), "string": pa.string()}
+
+
+def arrow_type(spec: dict[str, Any]) -> pa.DataType:
+    """Arrow type of a non-video feature: scalars are plain columns, vectors fixed-size lists (as LeRobot)."""
+    base = ARROW_DTYPES[spec["dtype"]]
+    return base if spec["shape"] == [1] else pa.list_(base, spec["shape"][0])
+
 
 def read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
     """Read a parquet file; any failure becomes a DatasetError naming the file."""

@@ -113,6 +113,11 @@ class DatasetReader:
         return [s.root for s in self._sources]
 
     @property
+    def info(self) -> dict[str, Any]:
+        """meta/info.json of the (first) dataset."""
+        return self._sources[0].info
+
+    @property
     def fps(self) -> int:
         return int(self._sources[0].info["fps"])
 

@@ -35,6 +35,7 @@ import pyarrow.parquet as pq
 from shared.dataset import layout as L
 from shared.dataset.layout import DatasetError
 from shared.dataset.meta import (
+    ARROW_DTYPES,
     episode_stats,
     read_episode_rows,
     read_tasks,
@@ -49,7 +50,6 @@ from shared.dataset.video import VideoEncoder, encoder_settings, video_info
 log = logging.getLogger("shared.dataset")
 
 _NUMPY_DTYPES = {"float32": np.float32, "int64": np.int64, "bool": np.bool_}
-_ARROW_DTYPES = {"float32": pa.float32(), "int64": pa.int64(), "bool": pa.bool_(), "string": pa.string()}
 
 
 def _json(obj: Any) -> str:
@@ -64,12 +64,6 @@ def _json(obj: Any) -> str:
         return json.dumps(obj, default=default)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"episode field is not JSON serialisable: {exc}") from None
-
-
-def arrow_type(spec: dict[str, Any]) -> pa.DataType:
-    """Arrow type of a non-video feature: scalars are plain columns, vectors fixed-size lists (as LeRobot)."""
-    base = _ARROW_DTYPES[spec["dtype"]]
-    return base if spec["shape"] == [1] else pa.list_(base, spec["shape"][0])
 
 
 class _Episode:
@@ -352,9 +346,9 @@ class DatasetWriter:
             spec = self.features[name]
             column = ep.columns[name]
             if spec["shape"] == [1]:
-                arrays.append(pa.array(column, type=_ARROW_DTYPES[spec["dtype"]]))
+                arrays.append(pa.array(column, type=ARROW_DTYPES[spec["dtype"]]))
             else:
-                flat = pa.array(np.stack(column).reshape(-1), type=_ARROW_DTYPES[spec["dtype"]])
+                flat = pa.array(np.stack(column).reshape(-1), type=ARROW_DTYPES[spec["dtype"]])
                 arrays.append(pa.FixedSizeListArray.from_arrays(flat, spec["shape"][0]))
             names.append(name)
         return pa.Table.from_arrays(arrays, names=names)
@@ -449,9 +443,12 @@ def _recover(root: Path, info: dict[str, Any]) -> tuple[list[str], list[dict[str
         dropped.setdefault(r["episode_index"], []).append("episodes row")
     staging = root / L.STAGING_DIR
     for ep_dir in sorted(staging.glob("episode-*")) if staging.exists() else []:
-        files = [p.name for p in ep_dir.iterdir()]
-        if files:
-            dropped.setdefault(int(ep_dir.name.split("-")[1]), []).append(f"staged {', '.join(sorted(files))}")
+        episode = int(ep_dir.name.split("-")[1])
+        if episode < committed:
+            continue  # committed; the crash came before its emptied staging dir was removed
+        files = sorted(p.name for p in ep_dir.iterdir())
+        staged = f"staged {', '.join(files)}" if files else "begun, nothing staged yet"
+        dropped.setdefault(episode, []).append(staged)
     shutil.rmtree(staging, ignore_errors=True)
     for path in [*root.glob("data/chunk-*/file-*.parquet"), *root.glob("videos/*/chunk-*/file-*.mp4")]:
         episode = int(path.parent.name.split("-")[1]) * chunks + int(path.stem.split("-")[1])
