@@ -1,0 +1,68 @@
+"""Run experts in an ``Env``: full-task demonstrations and per-stage skill demonstrations.
+
+Both call ``on_frame(obs, action, stage_index)`` for every executed control step -- the
+observation the action was chosen from, then the action -- so a caller can record an episode
+without knowing how the expert works.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from sim.experts.compose import TaskExpert, make_stage_expert
+from sim.experts.perturb import make_stage_start
+
+FrameCallback = Callable[[dict[str, Any], np.ndarray, int], None]
+SKILL_STEP_LIMIT = 150  # control steps a skill demo may take (the paper's M = 100, plus slack)
+SETTLE_STEPS_AFTER_SUCCESS = 2  # keep recording a moment after success so the outcome is visible
+
+
+def _outcome(env, start_step: int, **extra: Any) -> dict[str, Any]:
+    state = env.privileged_state()
+    events = [e for e in state["failure_events"] if e["step"] > start_step]
+    return {"success": bool(state["success"]), "progress": float(state["progress"]),
+            "progress_count": state["progress_count"], "steps": env.step_count - start_step,
+            "failure_events": events, **extra}
+
+
+def run_task_demo(env, seed: int, on_frame: FrameCallback | None = None) -> dict[str, Any]:
+    """Full-task expert demonstration from ``env.reset(seed=seed)`` until success or the time limit."""
+    obs, _ = env.reset(seed=seed)
+    expert = TaskExpert(env.task, lambda: env.monitor.stage_index, np.random.default_rng([seed, 0xDE40]))
+    settle = 0
+    while env.step_count < env.max_steps and settle <= SETTLE_STEPS_AFTER_SUCCESS:
+        action = expert.act()
+        stage = env.monitor.stage_index
+        if on_frame is not None:
+            on_frame(obs, action, stage)
+        obs, _, terminated, _, _ = env.step(action)
+        settle += int(terminated)
+    return _outcome(env, 0, seed=seed)
+
+
+def run_skill_demo(
+    env, stage_index: int, seed: int, fault: str | None = None, on_frame: FrameCallback | None = None,
+    step_limit: int = SKILL_STEP_LIMIT,
+) -> dict[str, Any]:
+    """Stage expert from a perturbed/failure start (``make_stage_start``) until its stage is done.
+
+    ``success`` in the outcome is the stage's own predicate at the end (the primitive's success).
+    """
+    start = make_stage_start(env, stage_index, seed, fault)
+    start_step = env.step_count
+    expert = make_stage_expert(env.task, stage_index, np.random.default_rng([seed, stage_index, 0x5C1]))
+    obs = env.observation()
+    for _ in range(step_limit):
+        if expert.done():
+            break
+        action = expert.act()
+        if on_frame is not None:
+            on_frame(obs, action, stage_index)
+        obs, _, _, _, _ = env.step(action)
+    out = _outcome(env, start_step, seed=seed, stage=env.task.stages[stage_index].name, **start)
+    out["task_success"] = out["success"]
+    out["success"] = bool(env.monitor.predicates[stage_index])
+    return out

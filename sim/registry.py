@@ -1,0 +1,15 @@
+"""The explicit task registry: name -> task class. Add a task here; nothing registers itself."""
+
+from __future__ import annotations
+
+from sim.tasks.base import Task
+from sim.tasks.stack3 import Stack3
+
+TASKS: dict[str, type[Task]] = {"stack3": Stack3}
+
+
+def make_task(name: str) -> Task:
+    try:
+        return TASKS[name]()
+    except KeyError:
+        raise ValueError(f"unknown task {name!r}; registered: {sorted(TASKS)}") from None

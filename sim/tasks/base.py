@@ -1,0 +1,203 @@
+"""What every task provides: scene objects, seeded initial states, staged predicates, failure detection.
+
+A task is bound to one ``Physics`` and reads it directly. Contracts:
+
+* ``stages`` is the ordered list of stages; stage ``i`` is achieved when ``stage_predicates()[i]``
+  holds. Predicates describe the *current* state and are cumulative by construction (stage ``i``'s
+  predicate stays true while later stages are done), so "the first ``k`` predicates hold" means the
+  first ``k`` stages are done.
+* ``detect_failures(step)`` is called once per control step and returns the new failure events; any
+  bookkeeping it needs lives in ``self.tracker`` (plain values, part of every snapshot).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from sim import geometry
+from sim.physics import Physics
+
+FAILURE_KINDS = ("object_dropped", "knocked_over", "missed_grasp", "stalled", "drawer_jammed")
+
+STALL_SECONDS = 4.0  # no EE motion and no width change for this long counts as a stall
+STALL_MOTION_M = 0.01
+MISSED_GRASP_WIDTH = 0.008  # fingers this close have nothing between them
+MISSED_GRASP_REACH = 0.04  # ...while the TCP was this close to a graspable object
+REOPEN_WIDTH = 0.03
+MIN_GRASP_HEIGHT = 0.021  # TCP height where the pad tips just clear the table
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a task and the primitive designated to achieve it."""
+
+    name: str  # unique within the task, e.g. "place_red_on_green"
+    primitive: str  # the skill that achieves it, e.g. "place"
+    description: str  # one line a foundation-model judge can read
+    target: str  # the object the primitive acts on
+    support: str = ""  # where it goes (place primitives)
+
+
+def failure_event(kind: str, step: int, time: float, detail: str) -> dict[str, Any]:
+    assert kind in FAILURE_KINDS, kind
+    return {"kind": kind, "step": int(step), "time": round(float(time), 6), "detail": detail}
+
+
+class Task(ABC):
+    """Base class; a concrete task defines the class constants and the abstract methods."""
+
+    name: ClassVar[str]
+    instruction: ClassVar[str]
+    time_limit_s: ClassVar[float]
+    stages: ClassVar[tuple[Stage, ...]]
+    objects_names: ClassVar[tuple[str, ...]]  # layout of ``objects_state``
+    graspable: ClassVar[tuple[str, ...]]  # contact groups the gripper may pick up
+
+    def __init__(self) -> None:
+        self.physics: Physics | None = None
+        self.tracker: dict[str, Any] = {}
+
+    # ------------------------------------------------------------ scene
+    @abstractmethod
+    def mjcf(self) -> tuple[str, str]:
+        """(asset xml, worldbody xml) of the task's objects."""
+
+    @abstractmethod
+    def contact_groups(self, physics: Physics) -> dict[str, frozenset[int]]:
+        """Named geom sets; names in ``graspable`` must be among them."""
+
+    def bind(self, physics: Physics) -> None:
+        self.physics = physics
+        physics.register_groups(self.contact_groups(physics))
+        self.group = {name: physics.group_id(name) for name in physics.group_ids}
+
+    @abstractmethod
+    def initialize(self, rng: np.random.Generator) -> None:
+        """Place objects and gripper for a fresh episode (data is reset before this is called)."""
+
+    @property
+    def objects_dim(self) -> int:
+        return len(self.objects_names)
+
+    @abstractmethod
+    def objects_state(self) -> np.ndarray:
+        """float32[objects_dim]: object poses / joint states, laid out as ``objects_names``."""
+
+    # ------------------------------------------------------------ stages
+    @abstractmethod
+    def stage_predicates(self) -> list[bool]:
+        """One bool per stage: is that stage achieved in the current state."""
+
+    def success(self, predicates: list[bool]) -> bool:
+        return all(predicates)
+
+    def stage_done(self, stage: Stage) -> bool:
+        return self.stage_predicates()[self.stages.index(stage)]
+
+    # ------------------------------------------------------------ geometry the experts need
+    @abstractmethod
+    def object_half_height(self, name: str) -> float:
+        """Half the object's vertical extent as it usually rests."""
+
+    @abstractmethod
+    def grasp_width(self, name: str) -> float:
+        """Object's extent between the fingers of a top-down grasp."""
+
+    def grasp_height(self, name: str) -> float:
+        """TCP height for a top-down grasp: the object's centre, kept clear of the table."""
+        return max(float(self.object_position(name)[2]) - 0.003, MIN_GRASP_HEIGHT)
+
+    def object_yaw(self, name: str) -> float:
+        return geometry.box_yaw(self.object_quat(name))
+
+    def yaw_period(self, name: str) -> float:
+        """Symmetry of the object's grasp about the vertical (pi/2 for a cube)."""
+        return np.pi / 2
+
+    def grasp_yaw(self, name: str, current_yaw: float) -> float:
+        return geometry.nearest_equivalent(self.object_yaw(name), current_yaw, self.yaw_period(name))
+
+    @abstractmethod
+    def place_goal(self, stage: Stage) -> tuple[np.ndarray, float, float | None]:
+        """(xy centre, support top z, yaw to align with or None) for a place stage."""
+
+    @abstractmethod
+    def travel_height(self) -> float:
+        """TCP height that clears everything in the scene while carrying an object."""
+
+    # ------------------------------------------------------------ failures
+    def reset_tracker(self) -> None:
+        p = self.physics
+        self.tracker = {
+            "held": {name: False for name in self.graspable},
+            "missed_armed": True,
+            "stall_anchor": p.ee_pos().tolist() + [p.width()],
+            "stall_step": 0,
+            "stall_reported": False,
+        }
+        self.reset_task_tracker()
+
+    def reset_task_tracker(self) -> None:  # noqa: B027 -- optional hook, most tasks add fields
+        """Hook for task-specific tracker fields."""
+
+    def detect_failures(self, step: int) -> list[dict[str, Any]]:
+        events = self._common_failures(step)
+        events += self.task_failures(step)
+        return events
+
+    def task_failures(self, step: int) -> list[dict[str, Any]]:
+        return []
+
+    def _common_failures(self, step: int) -> list[dict[str, Any]]:
+        """Drops, missed grasps and stalls, which look the same in every task."""
+        p, tr, t = self.physics, self.tracker, self.physics.data.time
+        events: list[dict[str, Any]] = []
+        ee = p.ee_pos()
+        width = p.width()
+        for name in self.graspable:
+            group = self.group[name]
+            held = p.is_grasped(group)
+            if tr["held"][name] and not held and not p.supported(group):
+                events.append(failure_event("object_dropped", step, t, f"{name} slipped or was released in the air"))
+            tr["held"][name] = held
+            pos = self.object_position(name)
+            if pos[2] < -0.05 and not tr.setdefault(f"off_table_{name}", False):
+                tr[f"off_table_{name}"] = True
+                events.append(failure_event("object_dropped", step, t, f"{name} fell off the table"))
+        if width < MISSED_GRASP_WIDTH and tr["missed_armed"] and p.last_width_command < MISSED_GRASP_WIDTH:
+            near = [n for n in self.graspable if np.linalg.norm(self.object_position(n) - ee) < MISSED_GRASP_REACH]
+            if near:
+                events.append(failure_event("missed_grasp", step, t, f"fingers closed on nothing next to {near[0]}"))
+            tr["missed_armed"] = False
+        elif width > REOPEN_WIDTH:
+            tr["missed_armed"] = True
+        anchor = np.asarray(tr["stall_anchor"])
+        if np.linalg.norm(ee - anchor[:3]) > STALL_MOTION_M or abs(width - anchor[3]) > 0.005:
+            tr["stall_anchor"], tr["stall_step"], tr["stall_reported"] = ee.tolist() + [width], step, False
+        elif (step - tr["stall_step"]) * p.control_dt >= STALL_SECONDS and not tr["stall_reported"]:
+            tr["stall_reported"] = True
+            events.append(failure_event("stalled", step, t, f"gripper idle for {STALL_SECONDS:.0f} s"))
+        return events
+
+    # ------------------------------------------------------------ helpers for subclasses and experts
+    def body(self, name: str) -> int:
+        """Cached body id (the dict look-up is far cheaper than MuJoCo's named access)."""
+        ids = self.__dict__.setdefault("_body_ids", {})
+        if name not in ids:
+            ids[name] = self.physics.body_id(name)
+        return ids[name]
+
+    def object_position(self, name: str) -> np.ndarray:
+        return self.physics.data.xpos[self.body(name)]
+
+    def object_quat(self, name: str) -> np.ndarray:
+        return self.physics.data.xquat[self.body(name)]
+
+    def tilt(self, name: str) -> float:
+        """Angle (rad) between the object's local z axis and world z."""
+        up = geometry.quat_to_mat(self.object_quat(name))[:, 2]
+        return float(np.arccos(np.clip(up[2], -1.0, 1.0)))

@@ -1,0 +1,69 @@
+"""Scripted experts: full-task demos and per-primitive skill demos from perturbed/failure starts.
+
+The default suite runs a few seeds; the >= 95 % over 100 seeds checks are marked slow
+(``pytest -m slow tests/sim``).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from sim.env import Env
+from sim.experts.perturb import FAULTS
+from sim.experts.rollout import run_skill_demo, run_task_demo
+from sim.registry import TASKS
+
+FAST_TASK_SEEDS = 10
+FAST_SKILL_SEEDS = 4
+SLOW_SEEDS = 100
+TARGET_RATE = 0.95
+STAGES = [(task, i) for task, cls in sorted(TASKS.items()) for i in range(len(cls.stages))]
+
+
+def _task_success_rate(task: str, seeds: range) -> float:
+    env = Env(task, cameras=())
+    return sum(run_task_demo(env, seed)["success"] for seed in seeds) / len(seeds)
+
+
+def _skill_success_rate(task: str, stage: int, seeds: range) -> float:
+    env = Env(task, cameras=())
+    return sum(run_skill_demo(env, stage, seed)["success"] for seed in seeds) / len(seeds)
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_full_task_expert_succeeds(task):
+    assert _task_success_rate(task, range(FAST_TASK_SEEDS)) >= 0.9
+
+
+@pytest.mark.parametrize(("task", "stage"), STAGES)
+def test_stage_expert_recovers_from_perturbed_starts(task, stage):
+    assert _skill_success_rate(task, stage, range(1000, 1000 + FAST_SKILL_SEEDS)) >= 0.75
+
+
+@pytest.mark.parametrize("fault", FAULTS)
+def test_every_fault_kind_leaves_a_stage_to_redo(fault):
+    env = Env("stack3", cameras=())
+    out = run_skill_demo(env, 1, seed=11, fault=fault)
+    assert out["fault"] == fault and not out["stage_done"] and out["success"]
+
+
+def test_task_demo_is_reproducible():
+    env = Env("stack3", cameras=())
+    first, second = run_task_demo(env, 4), run_task_demo(env, 4)
+    assert first == second
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_full_task_expert_95_percent(task):
+    rate = _task_success_rate(task, range(SLOW_SEEDS))
+    print(f"{task}: full-task expert success {rate:.2f} (N={SLOW_SEEDS})")
+    assert rate >= TARGET_RATE
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("task", "stage"), STAGES)
+def test_stage_expert_95_percent_from_perturbed_starts(task, stage):
+    rate = _skill_success_rate(task, stage, range(SLOW_SEEDS))
+    print(f"{task} stage {stage}: skill success {rate:.2f} (N={SLOW_SEEDS})")
+    assert rate >= TARGET_RATE
