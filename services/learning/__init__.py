@@ -1,0 +1,34 @@
+"""Learned components of skillshot: flow-matching task policy and skill library, value model, checkpoints,
+and the training loop. A library, not a service: the servers and the trainer service wrap it.
+
+Typical use::
+
+    from services.learning import ModelConfig, TrainConfig, train, load_checkpoint
+    result = train(windows, TrainConfig(steps=3000), "checkpoints", kind="policy",
+                   model_config=ModelConfig(obs_mode="state", proprio_dim=9, objects_dim=14), stats=stats)
+    policy = load_checkpoint(result.checkpoint_path, kind="policy")
+    chunk = policy.sample({**obs, "instruction": "stack the cubes"}, noise=None)   # float32 [16, 7]
+"""
+
+from services.learning.checkpoint import CheckpointError, CheckpointInfo, load_checkpoint, save_checkpoint
+from services.learning.config import ModelConfig, TrainConfig, ValueModelConfig
+from services.learning.features import ArrayWindows, ObservationSpec, SpecMismatch, observation_to_features
+from services.learning.policy import ChunkPolicy, FlowPolicy, InstructedPolicy, SkillModel
+from services.learning.train import TrainResult, WindowSampler, train
+from services.learning.value import ValueEstimate, ValueModel
+from services.learning.value_labels import (
+    ScoredEpisode,
+    TriggerReport,
+    score_episode,
+    trigger_report,
+    value_targets,
+    value_windows,
+)
+
+__all__ = [
+    "ArrayWindows", "CheckpointError", "CheckpointInfo", "ChunkPolicy", "FlowPolicy", "InstructedPolicy",
+    "ModelConfig", "ObservationSpec", "ScoredEpisode", "SkillModel", "SpecMismatch", "TrainConfig",
+    "TrainResult", "TriggerReport", "ValueEstimate", "ValueModel", "ValueModelConfig", "WindowSampler",
+    "load_checkpoint", "observation_to_features", "save_checkpoint", "score_episode", "train",
+    "trigger_report", "value_targets", "value_windows",
+]

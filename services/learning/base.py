@@ -1,0 +1,127 @@
+"""What every learned model here shares: normalisation, text table, observation encoder, provenance.
+
+A :class:`LearnedModel` is the unit the trainer optimises and a checkpoint stores. Subclasses add a head
+and say how a training batch becomes a loss; everything from raw features to the conditioning vector is
+done once, here, for training and inference alike.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar, Self
+
+import numpy as np
+import torch
+from torch import nn
+
+from services.learning.config import ModelConfig
+from services.learning.encoders import ObservationEncoder
+from services.learning.features import (
+    ACTION,
+    OBJECTS,
+    STATE,
+    TASK,
+    ObservationSpec,
+    collate,
+    image_key,
+    observation_to_features,
+)
+from services.learning.normalize import Normalizer, Stats
+from services.learning.text import TextTable
+
+
+class LearnedModel(nn.Module, ABC):
+    """Contract for subclasses: set ``kind`` (the checkpoint's model kind) and ``config_class``; implement
+    :meth:`loss` on a collated numpy batch of windows. Randomness comes only from the ``rng`` argument, so a
+    training run is reproducible from its seed."""
+
+    kind: ClassVar[str]
+    config_class: ClassVar[type[ModelConfig]] = ModelConfig
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        if not isinstance(config, self.config_class):
+            raise TypeError(f"{type(self).__name__} needs a {self.config_class.__name__}, got {type(config).__name__}")
+        self.config = config
+        dims = {STATE: config.proprio_dim, ACTION: config.action_dim}
+        if config.uses_object_state:
+            dims[OBJECTS] = config.objects_dim
+        self.normalizer = Normalizer(dims, modes={ACTION: config.action_norm})
+        self.obs_encoder = ObservationEncoder(config)
+        self.text_table = TextTable(config.text_encoder, config.text_dim)
+        # Provenance, filled in by save/load: which checkpoint these weights are, and which they came from.
+        self.checkpoint_id: str | None = None
+        self.parent_checkpoint_id: str | None = None
+        self.checkpoint_meta: dict[str, Any] | None = None
+        # Draws initial noise when a caller passes none; seeded from the config so a fresh or freshly
+        # loaded model produces the same sequence of samples.
+        self.noise_generator = torch.Generator().manual_seed(config.noise_seed)
+
+    # --- construction hooks used by checkpoints -------------------------------------------------------
+
+    def extra_metadata(self) -> dict[str, Any]:
+        """JSON-ready, model-kind-specific facts a checkpoint must keep (e.g. a skill library's names)."""
+        return {}
+
+    @classmethod
+    def from_parts(cls, config: ModelConfig, extra: Mapping[str, Any]) -> Self:
+        """Rebuild an untrained model from a checkpoint's config and :meth:`extra_metadata`."""
+        return cls(config)
+
+    def update_extra(self, extra: Mapping[str, Any]) -> None:
+        """Merge kind-specific facts into a loaded model before fine-tuning (e.g. new skills)."""
+        if extra:
+            raise ValueError(f"a {self.kind} model has no extra metadata to update (got {sorted(extra)})")
+
+    def set_stats(self, stats: Stats) -> None:
+        self.normalizer.set_stats(stats)
+
+    @property
+    def spec(self) -> ObservationSpec:
+        c = self.config
+        cameras = {name: (*c.image_size, 3) for name in c.cameras} if c.uses_images else {}
+        return ObservationSpec(cameras=cameras, proprio_dim=c.proprio_dim,
+                               objects_dim=c.objects_dim if c.uses_object_state else 0,
+                               action_dim=c.action_dim, horizon=c.horizon, n_action_steps=c.n_action_steps)
+
+    # --- features -> conditioning ---------------------------------------------------------------------
+
+    def observations_to_batch(self, observations: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+        """Sim observations -> a checked, collated feature batch (the same shape a training batch has)."""
+        spec = self.spec
+        windows = []
+        for obs in observations:
+            features = observation_to_features(obs)
+            spec.check_features(features)
+            windows.append(features)
+        return collate(windows)
+
+    def encode(self, batch: Mapping[str, Any], augment_rng: np.random.Generator | None = None) -> torch.Tensor:
+        """Collated features -> ``[B, cond_dim]``. ``augment_rng`` turns on training-time image augmentation."""
+        proprio = self.normalizer.normalize(STATE, _float_tensor(batch[STATE]))
+        objects = None
+        if self.config.uses_object_state:
+            objects = self.normalizer.normalize(OBJECTS, _float_tensor(batch[OBJECTS]))
+        images = {name: torch.as_tensor(np.asarray(batch[image_key(name)])) for name in self.obs_encoder.cameras}
+        text = self.text_table.lookup(list(batch[TASK]))
+        if self.config.image_shift == 0:
+            augment_rng = None
+        return self.obs_encoder(proprio, objects, images, text, augment_rng)
+
+    def initial_noise(self, batch_size: int, shape: tuple[int, ...], noise: np.ndarray | None) -> torch.Tensor:
+        """``noise`` checked against ``[batch_size, *shape]`` and flattened, or drawn from the model's generator."""
+        if noise is None:
+            return torch.randn((batch_size, int(np.prod(shape))), generator=self.noise_generator)
+        array = np.asarray(noise, dtype=np.float32)
+        if array.shape != (batch_size, *shape):
+            raise ValueError(f"noise has shape {array.shape}, expected {(batch_size, *shape)}")
+        return torch.from_numpy(array.reshape(batch_size, -1).copy())
+
+    @abstractmethod
+    def loss(self, batch: Mapping[str, Any], rng: np.random.Generator) -> torch.Tensor:
+        """Scalar training loss of a collated batch of windows."""
+
+
+def _float_tensor(value: Any) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(value, dtype=np.float32))

@@ -1,0 +1,194 @@
+"""Model and training configs: plain frozen dataclasses, validated on construction, JSON round-trippable.
+
+Every field carries a comment saying what it is for; ``__post_init__`` refuses a config that could
+only fail later (inside a forward pass or while loading a checkpoint), so a bad value is reported where
+it was written. Nothing here reads files or the environment: a config is whatever its caller builds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Self
+
+OBS_MODES = ("state", "rgb", "rgb+state")
+TEXT_ENCODERS = ("minilm", "hashed")
+ACTION_NORMS = ("mean_std", "min_max")
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(message)
+
+
+class JsonConfig:
+    """Mixin: ``to_dict``/``from_dict`` for flat dataclasses whose tuple fields arrive as JSON lists."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        known = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise ValueError(f"{cls.__name__} has no fields {unknown}")
+        values = {
+            name: tuple(_to_tuple(v) for v in value) if isinstance(value, list) else value
+            for name, value in data.items()
+        }
+        return cls(**values)
+
+
+def _to_tuple(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
+
+
+@dataclass(frozen=True)
+class ModelConfig(JsonConfig):
+    """Architecture of the flow-matching action-chunk policy (task policy and skills alike)."""
+
+    # Which observation parts feed the encoder: "state" (proprio + object state MLP), "rgb" (a small
+    # CNN per camera + proprio) or "rgb+state" (both). The rgb config never sees privileged object state.
+    obs_mode: str = "state"
+    # Length of the robot proprio vector (observation.state).
+    proprio_dim: int = 9
+    # Length of the object-state vector (observation.environment_state); used only when obs_mode has "state".
+    objects_dim: int = 0
+    # Action vector length: [x, y, z, rx, ry, rz, width].
+    action_dim: int = 7
+    # Chunk length H the model predicts per call.
+    horizon: int = 16
+    # How many of the H actions a controller executes before asking again (receding horizon).
+    n_action_steps: int = 8
+    # Camera names (observation.images.<name>) encoded in the rgb modes, in a fixed order.
+    cameras: tuple[str, ...] = ("front", "wrist")
+    # Expected (height, width) of every camera image.
+    image_size: tuple[int, int] = (96, 96)
+    # Conv channels of the per-camera CNN, one stride-2 3x3 conv per entry (the first is 5x5).
+    cnn_channels: tuple[int, ...] = (32, 64, 64, 128)
+    # Spatial-softmax keypoints per camera (robomimic-style); each gives an (x, y) feature pair.
+    cnn_keypoints: int = 32
+    # Random-shift augmentation in pixels applied to training images (0 disables); DrQ-style.
+    image_shift: int = 4
+    # Width of the observation feature vector that conditions the flow head.
+    cond_dim: int = 256
+    # Width of each hidden layer of the flow head and the state encoder MLP.
+    hidden_dim: int = 256
+    # Number of hidden layers of the flow head (3 x 256 is the spike's measured-fast MLP).
+    num_layers: int = 3
+    # Sinusoidal time-embedding width fed to the flow head.
+    time_embed_dim: int = 64
+    # Sentence encoder for the instruction: "minilm" (all-MiniLM-L6-v2, shared across tasks) or
+    # "hashed" (hashed bag of words; the offline fallback when the sentence model is unavailable).
+    text_encoder: str = "minilm"
+    # Text embedding width; all-MiniLM-L6-v2 gives 384, the hashed encoder is built to the same width.
+    text_dim: int = 384
+    # Euler steps from noise (t = 1) to actions (t = 0) at inference.
+    num_inference_steps: int = 10
+    # t ~ Beta(alpha, beta) during training (pi0: Beta(1.5, 1), more weight on noisy times).
+    time_beta_alpha: float = 1.5
+    time_beta_beta: float = 1.0
+    # How actions are normalised from dataset stats: "mean_std" (z-score) or "min_max" (to [-1, 1]).
+    action_norm: str = "mean_std"
+    # Seed of the generator that draws initial noise when sample() gets noise=None.
+    noise_seed: int = 0
+
+    def __post_init__(self) -> None:
+        _require(self.obs_mode in OBS_MODES, f"obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
+        _require(self.text_encoder in TEXT_ENCODERS, f"text_encoder must be one of {TEXT_ENCODERS}, got {self.text_encoder!r}")
+        _require(self.action_norm in ACTION_NORMS, f"action_norm must be one of {ACTION_NORMS}, got {self.action_norm!r}")
+        for name in ("proprio_dim", "action_dim", "horizon", "cond_dim", "hidden_dim", "num_layers",
+                     "time_embed_dim", "text_dim", "num_inference_steps", "cnn_keypoints"):
+            _require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        _require(self.objects_dim >= 0, f"objects_dim must be >= 0, got {self.objects_dim}")
+        _require(1 <= self.n_action_steps <= self.horizon,
+                 f"n_action_steps must be in [1, horizon={self.horizon}], got {self.n_action_steps}")
+        _require(self.time_embed_dim % 2 == 0, f"time_embed_dim must be even, got {self.time_embed_dim}")
+        _require(self.time_beta_alpha > 0 and self.time_beta_beta > 0, "time Beta parameters must be > 0")
+        _require(self.image_shift >= 0, f"image_shift must be >= 0, got {self.image_shift}")
+        if self.uses_images:
+            _require(len(self.cameras) >= 1, "rgb modes need at least one camera")
+            _require(len(set(self.cameras)) == len(self.cameras), f"duplicate camera names in {self.cameras}")
+            _require(len(self.image_size) == 2 and min(self.image_size) >= 2 ** len(self.cnn_channels),
+                     f"image_size {self.image_size} too small for {len(self.cnn_channels)} stride-2 convs")
+            _require(len(self.cnn_channels) >= 1 and min(self.cnn_channels) >= 1, "cnn_channels must be positive")
+        if self.uses_object_state:
+            _require(self.objects_dim >= 1, f"obs_mode {self.obs_mode!r} needs objects_dim >= 1")
+
+    @property
+    def uses_images(self) -> bool:
+        return self.obs_mode in ("rgb", "rgb+state")
+
+    @property
+    def uses_object_state(self) -> bool:
+        return self.obs_mode in ("state", "rgb+state")
+
+
+@dataclass(frozen=True)
+class ValueModelConfig(ModelConfig):
+    """The value model V(o_t, a_{t:t+H-1}): the policy's observation encoder plus an action-chunk encoder,
+    conditioning a flow head over [post-chunk proprio, value]."""
+
+    # Width of each per-step action token before the chunk is flattened into the condition.
+    action_token_dim: int = 32
+    # Flow samples averaged into one value estimate (the paper's detector uses a few).
+    value_samples: int = 8
+    # Trigger threshold tau: shoot a skill when V < tau (the paper's midpoint 0 between targets +-0.5).
+    value_threshold: float = 0.0
+    # Value targets (+-0.5) are multiplied by this before flow matching so they sit at unit scale,
+    # like the normalised state coordinates they are predicted jointly with.
+    value_scale: float = 2.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _require(self.action_token_dim >= 1, f"action_token_dim must be >= 1, got {self.action_token_dim}")
+        _require(self.value_samples >= 1, f"value_samples must be >= 1, got {self.value_samples}")
+        _require(self.value_scale > 0, f"value_scale must be > 0, got {self.value_scale}")
+
+
+@dataclass(frozen=True)
+class TrainConfig(JsonConfig):
+    """How one training run goes; the same for policy, skill and value models."""
+
+    # Optimiser steps to take.
+    steps: int = 3000
+    # Windows per step.
+    batch_size: int = 256
+    # Peak AdamW learning rate.
+    lr: float = 3e-4
+    # AdamW decoupled weight decay.
+    weight_decay: float = 1e-4
+    # Linear warm-up steps before the peak learning rate.
+    warmup_steps: int = 100
+    # "cosine" decays to lr * min_lr_ratio over the run; "constant" keeps the peak after warm-up.
+    lr_schedule: str = "cosine"
+    min_lr_ratio: float = 0.1
+    # Global gradient-norm clip (0 disables).
+    grad_clip: float = 1.0
+    # Exponential moving average of the weights saved as the checkpoint (0 disables; e.g. 0.999).
+    ema_decay: float = 0.0
+    # Seed of window sampling, flow noise and times, and weight init: same seed, same data -> same weights.
+    seed: int = 0
+    # torch intra-op threads during training (this CPU is shared: keep it small).
+    num_threads: int = 2
+    # Log the mean loss every this many steps into the returned loss history.
+    log_every: int = 50
+    # Show a tqdm progress bar with the running loss.
+    progress: bool = True
+    # Per-source sampling weights (Sirius-style), as (source id, weight) pairs; sources not listed keep 1.0.
+    # They multiply the dataset's own per-window weights (a merge's shares), uniform if it has none.
+    source_weights: tuple[tuple[int, float], ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "num_threads", "log_every"):
+            _require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        _require(self.lr > 0, f"lr must be > 0, got {self.lr}")
+        _require(self.weight_decay >= 0, f"weight_decay must be >= 0, got {self.weight_decay}")
+        _require(self.warmup_steps >= 0, f"warmup_steps must be >= 0, got {self.warmup_steps}")
+        _require(self.lr_schedule in ("cosine", "constant"), f"lr_schedule must be cosine|constant, got {self.lr_schedule!r}")
+        _require(0.0 <= self.min_lr_ratio <= 1.0, f"min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
+        _require(self.grad_clip >= 0, f"grad_clip must be >= 0, got {self.grad_clip}")
+        _require(0.0 <= self.ema_decay < 1.0, f"ema_decay must be in [0, 1), got {self.ema_decay}")
+        for source, weight in self.source_weights:
+            _require(weight >= 0, f"source {source} has negative weight {weight}")

@@ -1,0 +1,117 @@
+"""Observation encoders: state MLP, per-camera CNN with spatial softmax, and their fusion with the text.
+
+All inputs arrive already normalised (proprio, objects) or as raw uint8 images; the output is one
+``cond_dim`` feature vector per observation that conditions a flow head.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from services.learning.config import ModelConfig
+
+
+def mlp(in_dim: int, hidden_dim: int, out_dim: int, num_hidden: int) -> nn.Sequential:
+    """``num_hidden`` Linear+SiLU blocks then a Linear to ``out_dim``."""
+    layers: list[nn.Module] = []
+    width = in_dim
+    for _ in range(num_hidden):
+        layers += [nn.Linear(width, hidden_dim), nn.SiLU()]
+        width = hidden_dim
+    layers.append(nn.Linear(width, out_dim))
+    return nn.Sequential(*layers)
+
+
+class SpatialSoftmax(nn.Module):
+    """Feature maps -> expected (x, y) image coordinates of ``num_keypoints`` learned keypoints.
+
+    Keeps *where* things are, which manipulation needs and global average pooling throws away.
+    """
+
+    def __init__(self, in_channels: int, num_keypoints: int):
+        super().__init__()
+        self.to_keypoints = nn.Conv2d(in_channels, num_keypoints, kernel_size=1)
+
+    def forward(self, maps: torch.Tensor) -> torch.Tensor:
+        logits = self.to_keypoints(maps)
+        batch, k, h, w = logits.shape
+        attention = logits.flatten(2).softmax(-1).view(batch, k, h, w)
+        ys = torch.linspace(-1.0, 1.0, h, device=maps.device, dtype=maps.dtype)
+        xs = torch.linspace(-1.0, 1.0, w, device=maps.device, dtype=maps.dtype)
+        expected_x = (attention.sum(2) * xs).sum(-1)
+        expected_y = (attention.sum(3) * ys).sum(-1)
+        return torch.cat([expected_x, expected_y], dim=-1)
+
+
+class CameraEncoder(nn.Module):
+    """Small stride-2 CNN + spatial softmax for one camera; uint8 ``[B, H, W, 3]`` -> ``[B, 2K]``."""
+
+    def __init__(self, channels: tuple[int, ...], num_keypoints: int):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = 3
+        for index, out in enumerate(channels):
+            kernel = 5 if index == 0 else 3
+            layers += [nn.Conv2d(width, out, kernel, stride=2, padding=kernel // 2),
+                       nn.GroupNorm(min(8, out), out), nn.SiLU()]
+            width = out
+        self.backbone = nn.Sequential(*layers)
+        self.pool = SpatialSoftmax(width, num_keypoints)
+        self.out_dim = 2 * num_keypoints
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.pool(self.backbone(images))
+
+
+def images_to_float(images: torch.Tensor) -> torch.Tensor:
+    """uint8 ``[B, H, W, 3]`` -> float ``[B, 3, H, W]`` centred on 0."""
+    return images.permute(0, 3, 1, 2).float().div_(255.0).sub_(0.5)
+
+
+def random_shift(images: torch.Tensor, pad: int, rng: np.random.Generator) -> torch.Tensor:
+    """DrQ-style augmentation: shift each image by up to ``pad`` pixels (edge-replicated), per sample."""
+    if pad == 0:
+        return images
+    batch, _, height, width = images.shape
+    padded = F.pad(images, (pad, pad, pad, pad), mode="replicate")
+    shifts = torch.from_numpy(rng.integers(0, 2 * pad + 1, size=(batch, 2))).float()
+    # Integer pixel shifts expressed in grid_sample's [-1, 1] coordinates of the padded image.
+    ys = torch.linspace(-1.0, 1.0, height + 2 * pad)[:height]
+    xs = torch.linspace(-1.0, 1.0, width + 2 * pad)[:width]
+    step_y, step_x = 2.0 / (height + 2 * pad - 1), 2.0 / (width + 2 * pad - 1)
+    grid_y = ys.view(1, height, 1) + (shifts[:, 0] * step_y).view(batch, 1, 1)
+    grid_x = xs.view(1, 1, width) + (shifts[:, 1] * step_x).view(batch, 1, 1)
+    grid = torch.stack([grid_x.expand(batch, height, width), grid_y.expand(batch, height, width)], dim=-1)
+    return F.grid_sample(padded, grid, mode="nearest", align_corners=True)
+
+
+class ObservationEncoder(nn.Module):
+    """Fuses proprio, object state (state modes), camera features (rgb modes) and the text embedding."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        self.cameras = nn.ModuleDict(
+            {name: CameraEncoder(config.cnn_channels, config.cnn_keypoints) for name in config.cameras}
+            if config.uses_images else {}
+        )
+        in_dim = config.proprio_dim + config.text_dim
+        if config.uses_object_state:
+            in_dim += config.objects_dim
+        in_dim += sum(encoder.out_dim for encoder in self.cameras.values())
+        self.fuse = mlp(in_dim, config.hidden_dim, config.cond_dim, num_hidden=1)
+
+    def forward(self, proprio: torch.Tensor, objects: torch.Tensor | None, images: dict[str, torch.Tensor],
+                text: torch.Tensor, augment_rng: np.random.Generator | None = None) -> torch.Tensor:
+        parts = [proprio, text]
+        if self.config.uses_object_state:
+            parts.append(objects)
+        for name, encoder in self.cameras.items():
+            pixels = images_to_float(images[name])
+            if augment_rng is not None:
+                pixels = random_shift(pixels, self.config.image_shift, augment_rng)
+            parts.append(encoder(pixels))
+        return self.fuse(torch.cat(parts, dim=-1))

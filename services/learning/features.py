@@ -1,0 +1,158 @@
+"""One feature vocabulary for training and inference.
+
+Training windows come from the dataset reader under LeRobot feature names; a live observation comes from
+the sim as ``{"cameras": {...}, "state": {"proprio", "objects"}}``. :func:`observation_to_features` maps the
+latter onto the former, so a model has a single input path (``features -> tensors -> encoder``) and a
+trained policy sees at inference exactly the arrays it was trained on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+STATE = "observation.state"
+OBJECTS = "observation.environment_state"
+IMAGE_PREFIX = "observation.images."
+TASK = "task"
+ACTION = "action"
+ACTION_IS_PAD = "action_is_pad"
+SOURCE = "source"
+# Value-model windows add the value target and the proprio observed H steps after the window start.
+VALUE_TARGET = "value.target"
+POST_CHUNK_STATE = "value.post_chunk_state"
+
+
+def image_key(camera: str) -> str:
+    return IMAGE_PREFIX + camera
+
+
+class SpecMismatch(ValueError):
+    """An observation or window does not match what the model expects; ``field`` names the offending part."""
+
+    def __init__(self, field: str, problem: str):
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{field}: {problem}")
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """What a model reads: camera image shapes, proprio and object-state lengths, the action chunk shape.
+
+    It is what a server's ``info`` reports and what a request is checked against, so it is plain data.
+    """
+
+    cameras: Mapping[str, tuple[int, int, int]]
+    proprio_dim: int
+    objects_dim: int
+    action_dim: int
+    horizon: int
+    n_action_steps: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"cameras": {k: list(v) for k, v in self.cameras.items()}, "proprio_dim": self.proprio_dim,
+                "objects_dim": self.objects_dim, "action_dim": self.action_dim, "horizon": self.horizon,
+                "n_action_steps": self.n_action_steps}
+
+    def check_features(self, features: Mapping[str, Any], batched: bool = False) -> None:
+        """Raise :class:`SpecMismatch` naming the first feature whose presence, dtype, shape or finiteness is wrong."""
+        lead = 1 if batched else 0
+        expected: dict[str, tuple[tuple[int, ...], str]] = {STATE: ((self.proprio_dim,), "float")}
+        if self.objects_dim:
+            expected[OBJECTS] = ((self.objects_dim,), "float")
+        for camera, shape in self.cameras.items():
+            expected[image_key(camera)] = (tuple(shape), "uint8")
+        for name, (shape, kind) in expected.items():
+            if name not in features:
+                raise SpecMismatch(name, f"missing (expected {kind} array of shape {shape})")
+            value = np.asarray(features[name])
+            if value.shape[lead:] != shape:
+                raise SpecMismatch(name, f"shape {value.shape[lead:]} != expected {shape}")
+            if kind == "uint8" and value.dtype != np.uint8:
+                raise SpecMismatch(name, f"dtype {value.dtype} != uint8")
+            if kind == "float":
+                if not np.issubdtype(value.dtype, np.floating):
+                    raise SpecMismatch(name, f"dtype {value.dtype} is not floating point")
+                if not np.isfinite(value).all():
+                    raise SpecMismatch(name, "contains NaN or inf")
+        if TASK not in features:
+            raise SpecMismatch(TASK, "missing instruction text")
+
+
+def observation_to_features(obs: Mapping[str, Any], instruction: str | None = None) -> dict[str, Any]:
+    """Sim observation (+ instruction) -> one window's features (without actions).
+
+    ``instruction`` overrides ``obs["instruction"]``; one of them must be given.
+    """
+    text = instruction if instruction is not None else obs.get("instruction")
+    if not isinstance(text, str):
+        raise SpecMismatch("instruction", "no instruction string given (pass instruction= or obs['instruction'])")
+    state = obs.get("state")
+    if not isinstance(state, Mapping) or "proprio" not in state:
+        raise SpecMismatch("state.proprio", "missing")
+    features: dict[str, Any] = {STATE: state["proprio"], TASK: text}
+    if "objects" in state:
+        features[OBJECTS] = state["objects"]
+    for camera, image in (obs.get("cameras") or {}).items():
+        features[image_key(camera)] = image
+    return features
+
+
+def collate(windows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Stack a list of windows: arrays gain a leading batch axis, strings become a list."""
+    if not windows:
+        raise ValueError("cannot collate an empty batch")
+    out: dict[str, Any] = {}
+    for key in windows[0]:
+        values = [w[key] for w in windows]
+        out[key] = values if isinstance(values[0], str) else np.stack([np.asarray(v) for v in values])
+    return out
+
+
+class ArrayWindows:
+    """In-memory window dataset: each feature an array with a leading window axis, ``task`` a list of str.
+
+    Implements the sampler's fast path ``get_batch(indices)`` (one fancy-index per feature instead of a
+    Python loop over windows) and exposes ``sources`` without touching the other features.
+    """
+
+    def __init__(self, arrays: Mapping[str, np.ndarray], tasks: Sequence[str]):
+        self.arrays = {k: np.asarray(v) for k, v in arrays.items()}
+        self.tasks = np.asarray(list(tasks), dtype=object)
+        lengths = {k: len(v) for k, v in self.arrays.items()} | {TASK: len(self.tasks)}
+        if len(set(lengths.values())) != 1:
+            raise ValueError(f"features disagree on the number of windows: {lengths}")
+        self._length = len(self.tasks)
+
+    def __len__(self) -> int:
+        return self._length
+
+    @property
+    def sources(self) -> np.ndarray:
+        if SOURCE in self.arrays:
+            return self.arrays[SOURCE].astype(np.int64)
+        return np.zeros(self._length, dtype=np.int64)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        window = {k: v[index] for k, v in self.arrays.items()}
+        window[TASK] = str(self.tasks[index])
+        return window
+
+    def get_batch(self, indices: np.ndarray) -> dict[str, Any]:
+        batch: dict[str, Any] = {k: v[indices] for k, v in self.arrays.items()}
+        batch[TASK] = self.tasks[indices].tolist()
+        return batch
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[ArrayWindows]) -> ArrayWindows:
+        """Merge datasets (e.g. D_0 with repair rounds R_k); every part must have the same features."""
+        keys = set(parts[0].arrays)
+        for part in parts[1:]:
+            if set(part.arrays) != keys:
+                raise ValueError(f"cannot merge window sets with features {sorted(keys)} and {sorted(part.arrays)}")
+        arrays = {k: np.concatenate([p.arrays[k] for p in parts]) for k in keys}
+        return cls(arrays, [t for p in parts for t in p.tasks.tolist()])

@@ -1,0 +1,141 @@
+"""Flow-matching action-chunk policies: the task policy and the skill library.
+
+Skills are one multi-skill model conditioned on each skill's text description, not one model per skill:
+
+* cross-task sharing (paper §3.3) is then just training on the union of skill datasets: "pick up the
+  cube" data shapes the same network that later learns "pick up the sponge", through shared weights and
+  nearby description embeddings, with no bookkeeping of which per-skill model to warm-start from;
+* one server, one forward pass per batch of requests whatever skills they name, one checkpoint to version;
+* a new primitive needs data and a description, not a new model and a new process.
+
+A skill is still usable on its own as a :class:`ChunkPolicy` via :meth:`SkillModel.for_skill`, so the
+shooter drives the task policy and a skill through the same interface.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+from typing import Any, Self
+
+import numpy as np
+import torch
+
+from services.learning.base import LearnedModel
+from services.learning.config import ModelConfig
+from services.learning.features import ACTION, ACTION_IS_PAD, ObservationSpec, SpecMismatch
+from services.learning.flow import FlowHead
+
+Observation = Mapping[str, Any]
+
+
+class ChunkPolicy(ABC):
+    """Anything that maps an observation to an action chunk: a local model, a bound skill, a network client.
+
+    Contract:
+
+    * ``obs`` is ``{"cameras": {name: uint8[H, W, 3]}, "state": {"proprio": f32[P], "objects": f32[O]},
+      "instruction": str}`` (``instruction`` may be fixed by the implementation, as a bound skill does);
+      an observation that does not match :attr:`spec` raises :class:`SpecMismatch` naming the field.
+    * ``sample`` returns float32 ``[horizon, action_dim]`` absolute actions; execute the first
+      ``spec.n_action_steps``.
+    * ``noise`` (float32 ``[horizon, action_dim]``, standard normal in normalised action space) fully
+      determines the chunk: same observation and noise -> same chunk. ``None`` draws it from the
+      implementation's own seeded generator.
+    """
+
+    @property
+    @abstractmethod
+    def spec(self) -> ObservationSpec: ...
+
+    @abstractmethod
+    def sample_batch(self, observations: Sequence[Observation], noise: np.ndarray | None = None) -> np.ndarray:
+        """float32 ``[B, horizon, action_dim]``; ``noise`` is ``[B, horizon, action_dim]`` or ``None``."""
+
+    def sample(self, obs: Observation, noise: np.ndarray | None = None) -> np.ndarray:
+        batch_noise = None if noise is None else np.asarray(noise, dtype=np.float32)[None]
+        return self.sample_batch([obs], batch_noise)[0]
+
+
+class FlowPolicy(LearnedModel, ChunkPolicy):
+    """pi0-style policy: observation features condition a flow head over the flattened ``H x A`` chunk."""
+
+    kind = "policy"
+    config_class = ModelConfig
+
+    def __init__(self, config: ModelConfig):
+        super().__init__(config)
+        self.head = FlowHead(config.horizon * config.action_dim, config.cond_dim, config.hidden_dim,
+                             config.num_layers, config.time_embed_dim)
+
+    @property
+    def chunk_shape(self) -> tuple[int, int]:
+        return self.config.horizon, self.config.action_dim
+
+    def loss(self, batch: Mapping[str, Any], rng: np.random.Generator) -> torch.Tensor:
+        actions = torch.as_tensor(np.asarray(batch[ACTION], dtype=np.float32))
+        if tuple(actions.shape[1:]) != self.chunk_shape:
+            raise SpecMismatch(ACTION, f"window chunk shape {tuple(actions.shape[1:])} != model's {self.chunk_shape}")
+        cond = self.encode(batch, augment_rng=rng)
+        target = self.normalizer.normalize(ACTION, actions).reshape(len(actions), -1)
+        weights = None
+        if ACTION_IS_PAD in batch:
+            valid = ~torch.as_tensor(np.asarray(batch[ACTION_IS_PAD], dtype=bool))
+            weights = valid[:, :, None].expand(-1, -1, self.config.action_dim).reshape(len(actions), -1).float()
+        return self.head.loss(target, cond, rng, self.config.time_beta_alpha, self.config.time_beta_beta, weights)
+
+    @torch.inference_mode()
+    def sample_features(self, batch: Mapping[str, Any], noise: np.ndarray | None = None) -> np.ndarray:
+        """Collated (already checked) features -> float32 ``[B, H, A]`` absolute actions."""
+        cond = self.encode(batch)
+        x0 = self.initial_noise(len(cond), self.chunk_shape, noise)
+        normalized = self.head.sample(x0, cond, self.config.num_inference_steps)
+        actions = self.normalizer.unnormalize(ACTION, normalized.view(len(cond), *self.chunk_shape))
+        return actions.numpy()
+
+    def sample_batch(self, observations: Sequence[Observation], noise: np.ndarray | None = None) -> np.ndarray:
+        return self.sample_features(self.observations_to_batch(observations), noise)
+
+
+class SkillModel(FlowPolicy):
+    """The skill library: one :class:`FlowPolicy` conditioned on skill descriptions, plus name -> description."""
+
+    kind = "skill"
+
+    def __init__(self, config: ModelConfig, skills: Mapping[str, str] | None = None):
+        super().__init__(config)
+        self.skills = dict(skills or {})
+
+    def extra_metadata(self) -> dict[str, Any]:
+        return {"skills": self.skills}
+
+    @classmethod
+    def from_parts(cls, config: ModelConfig, extra: Mapping[str, Any]) -> Self:
+        return cls(config, skills=extra.get("skills", {}))
+
+    def update_extra(self, extra: Mapping[str, Any]) -> None:
+        unknown = sorted(set(extra) - {"skills"})
+        if unknown:
+            raise ValueError(f"a skill model's extra metadata has only 'skills', got {unknown}")
+        self.skills.update(extra.get("skills", {}))
+
+    def for_skill(self, name: str) -> InstructedPolicy:
+        """The named skill as a stand-alone :class:`ChunkPolicy` (its description fixed as the instruction)."""
+        if name not in self.skills:
+            raise KeyError(f"unknown skill {name!r}; this library has {sorted(self.skills)}")
+        return InstructedPolicy(self, self.skills[name])
+
+
+class InstructedPolicy(ChunkPolicy):
+    """A :class:`ChunkPolicy` with its instruction fixed, whatever ``obs["instruction"]`` says."""
+
+    def __init__(self, policy: ChunkPolicy, instruction: str):
+        self.policy = policy
+        self.instruction = instruction
+
+    @property
+    def spec(self) -> ObservationSpec:
+        return self.policy.spec
+
+    def sample_batch(self, observations: Sequence[Observation], noise: np.ndarray | None = None) -> np.ndarray:
+        return self.policy.sample_batch([{**obs, "instruction": self.instruction} for obs in observations], noise)
