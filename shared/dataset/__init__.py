@@ -18,10 +18,11 @@ See layout.py (files), writer.py (durability protocol), windows.py (the window d
 
 from shared.dataset.layout import EPISODE_KINDS, EXTRA_FEATURES, STANDARD_FEATURES, DatasetError
 from shared.dataset.reader import DatasetReader
+from shared.dataset.validate import Report, validate
 from shared.dataset.windows import WindowDataset, WindowFilters
 from shared.dataset.writer import DatasetWriter
 
 __all__ = [
     "EPISODE_KINDS", "EXTRA_FEATURES", "STANDARD_FEATURES",
-    "DatasetError", "DatasetReader", "DatasetWriter", "WindowDataset", "WindowFilters",
+    "DatasetError", "DatasetReader", "DatasetWriter", "Report", "WindowDataset", "WindowFilters", "validate",
 ]

@@ -54,8 +54,8 @@ class _Source:
             frames = int(self.info["total_frames"])
             counted = raw.get("index", {}).get("count", [None])[0] if isinstance(raw, dict) else None
             if counted != frames:
-                # only a writer killed between stats.json and info.json leaves this; rebuild from episodes
-                log.warning("%s counts %s frames, dataset has %d: recomputing from episode stats", path, counted, frames)
+                # a writer mid-commit (or killed between stats.json and info.json) leaves this; rebuild
+                log.info("%s counts %s frames, dataset has %d: recomputing from episode stats", path, counted, frames)
                 agg = aggregate([episode_stats(r, self.features) for r in self.rows]) if self.rows else {}
                 raw = to_stats_json(agg, self.features)
             self._stats = from_stats_json(raw)
