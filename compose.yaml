@@ -31,6 +31,15 @@ services:
       - "7447:7447"
     restart: unless-stopped
 
+  sim:
+    <<: *skillshot-service
+    command: ["sim", "--task", "stack3", "--instance", "r0"]
+    healthcheck:
+      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "sim/r0"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
 volumes:
   datasets:
   checkpoints:

@@ -8,6 +8,7 @@ Layout::
 
     skillshot/<run>/robot/<robot>/obs              observations, one per control tick
     skillshot/<run>/robot/<robot>/action           actions (real-time mode)
+    skillshot/<run>/robot/<robot>/frames           executed (observation, action, source) frames
     skillshot/<run>/robot/<robot>/events           episode events (trigger, verdict, ...)
     skillshot/<run>/robot/<robot>/sim/<op>         sim queries: reset, step, state, snapshot, restore
     skillshot/<run>/srv/policy/<task>/infer        task policy: PolicyRequest -> ActionChunk
@@ -58,6 +59,12 @@ class Keys:
 
     def action(self, robot: str) -> str:
         return self._join("robot", check_segment(robot, "robot id"), "action")
+
+    def frames(self, robot: str) -> str:
+        return self._join("robot", check_segment(robot, "robot id"), "frames")
+
+    def all_frames(self) -> str:
+        return self._join("robot", "*", "frames")
 
     def events(self, robot: str) -> str:
         return self._join("robot", check_segment(robot, "robot id"), "events")

@@ -193,9 +193,18 @@ def status(argv: list[str]) -> int:
     parser.add_argument("--run-id", default="default", help="run id")
     parser.add_argument("--connect", default=f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}", help="router endpoint")
     parser.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for liveliness replies")
+    parser.add_argument("--require", action="append", default=[], metavar="ROLE/INSTANCE",
+                        help="exit 1 unless this service is live (repeatable; a container healthcheck)")
     args = parser.parse_args(argv)
     with Bus(BusConfig(mode="client", connect=(args.connect,)), args.run_id) as bus:
         members = bus.alive(timeout=args.timeout)
+        missing = [r for r in args.require if tuple(r.split("/", 1)) not in members]
+        if missing:
+            print(f"not live on run {args.run_id!r}: {', '.join(missing)}")
+            return 1
+        if args.require:
+            print(f"live: {', '.join(args.require)}")
+            return 0
         if not members:
             print(f"no live services on run {args.run_id!r} via {args.connect}")
             return 1

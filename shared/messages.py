@@ -30,6 +30,7 @@ from shared.schema import (
     Optional,
     Spec,
     Str,
+    Tree,
 )
 
 M = TypeVar("M", bound="Message")
@@ -121,6 +122,39 @@ class ActionChunk(Message):
     actions: Any = spec_field(Array("float32", (None, None)))
     source: str = spec_field(Str(nonempty=True))  # "policy", a skill's name, "expert", ...
     checkpoint: str = spec_field(Str(), default="")  # id of the checkpoint that produced it
+
+
+@dataclasses.dataclass(frozen=True)
+class StepResult(Message):
+    """A sim's answer to ``reset`` / ``step``: the observation after the last applied action.
+
+    ``applied`` counts the actions executed; ``done`` is set when the episode's time limit is
+    reached (success is privileged: ask the sim's ``state`` query, or the judge).
+    """
+
+    TYPE: ClassVar[str] = "step_result"
+    observation: Observation = spec_field(Nested(Observation))
+    applied: int = spec_field(Int(min=0), default=0)
+    done: bool = spec_field(Bool(), default=False)
+
+
+@dataclasses.dataclass(frozen=True)
+class Frame(Message):
+    """One recorded control tick: the observation and the action then executed, and who chose it."""
+
+    TYPE: ClassVar[str] = "frame"
+    observation: Observation = spec_field(Nested(Observation))
+    action: Any = spec_field(Array("float32", (None,)))
+    source: str = spec_field(Str(nonempty=True))  # "policy", a skill's name, "expert", "hold"
+
+
+@dataclasses.dataclass(frozen=True)
+class Snapshot(Message):
+    """The full state of a sim (physics, task bookkeeping, RNG): restore it to rewind."""
+
+    TYPE: ClassVar[str] = "snapshot"
+    robot_id: str = spec_field(Str(nonempty=True))
+    data: dict = spec_field(Tree())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -270,7 +304,7 @@ class Reply(Message):
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.TYPE: cls
     for cls in (
-        Observation, ActionChunk, PolicyRequest, ValueRequest, ValueScore, SkillDescription,
+        Observation, ActionChunk, StepResult, Frame, Snapshot, PolicyRequest, ValueRequest, ValueScore, SkillDescription,
         JudgeRequest, JudgeVerdict, EpisodeEvent, CheckpointAnnouncement, ErrorReply, Command, Reply,
     )
 }

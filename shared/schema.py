@@ -173,6 +173,26 @@ class Json(Spec):
 
 
 @dataclass(frozen=True)
+class Tree(Json):
+    """JSON-like data that may also hold numpy arrays of allowed dtypes (e.g. a sim snapshot)."""
+
+    def check(self, value, path):
+        if isinstance(value, np.ndarray):
+            return value
+        if isinstance(value, dict):
+            for k, v in value.items():
+                if not isinstance(k, str):
+                    raise WireError(f"map key {k!r} is not a string", path)
+                self.check(v, f"{path}.{k}")
+            return value
+        if isinstance(value, list | tuple):
+            for i, v in enumerate(value):
+                self.check(v, f"{path}[{i}]")
+            return value
+        return super().check(value, path)
+
+
+@dataclass(frozen=True)
 class Nested(Spec):
     """Another message class embedded as a field."""
 

@@ -19,6 +19,8 @@ class ServiceEntry:
 
 SERVICES: dict[str, ServiceEntry] = {
     "router": ServiceEntry("services.router", "Zenoh router: every other service connects to it"),
+    "sim": ServiceEntry("services.sim", "simulated robot: observations, lock-step step/reset, privileged state",
+                        args=("--task", "stack3"), instance="r0"),
 }
 
 ROUTER = "router"

@@ -1,11 +1,13 @@
 """compose.yaml is valid per the Compose Specification and agrees with shared/services.py."""
 
 import importlib
+import json
 import os
 import re
 from pathlib import Path
 
 import pytest
+import yaml
 from compose_spec import PyCompose
 
 from shared.cli import SUBCOMMANDS
@@ -20,10 +22,15 @@ def interpolate(text: str, env: dict[str, str]) -> str:
     return _VARIABLE.sub(lambda m: env.get(m.group(1)) or (m.group(2) or ""), text)
 
 
+def load(env: dict[str, str]):
+    """Parse like `docker compose config`: interpolate, resolve YAML anchors and merge keys, validate."""
+    data = yaml.safe_load(interpolate((REPO / "compose.yaml").read_text(), env))
+    return PyCompose.from_json(json.dumps(data)).to_spec()
+
+
 @pytest.fixture(scope="module")
 def compose():
-    text = interpolate((REPO / "compose.yaml").read_text(), dict(os.environ))
-    return PyCompose.from_yaml(text).to_spec()
+    return load(dict(os.environ))
 
 
 def test_compose_validates_and_lists_exactly_the_services(compose):
@@ -31,10 +38,8 @@ def test_compose_validates_and_lists_exactly_the_services(compose):
 
 
 def test_router_image_is_the_official_zenoh_1_10_and_overridable():
-    text = (REPO / "compose.yaml").read_text()
-    spec = PyCompose.from_yaml(interpolate(text, {})).to_spec()
-    assert spec.services[ROUTER].image == "eclipse/zenoh:1.10.2"
-    custom = PyCompose.from_yaml(interpolate(text, {"ZENOH_ROUTER_IMAGE": "localhost/zrouter"})).to_spec()
+    assert load({}).services[ROUTER].image == "eclipse/zenoh:1.10.2"
+    custom = load({"ZENOH_ROUTER_IMAGE": "localhost/zrouter"})
     assert custom.services[ROUTER].image == "localhost/zrouter"
 
 
@@ -47,6 +52,8 @@ def test_every_service_command_resolves_to_a_real_entry_point(compose):
         command = list(service.command or [])
         assert command and command[0] == name, f"{name}: command {command} must start with `{name}`"
         assert command[0] not in SUBCOMMANDS
+        expected = [*SERVICES[name].args, "--instance", SERVICES[name].instance]
+        assert command[1:] == expected, f"{name}: compose runs {command[1:]}, the launcher {expected}"
 
 
 def test_services_join_through_the_router_and_share_the_volumes(compose):

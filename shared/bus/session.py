@@ -2,8 +2,9 @@
 topics and liveliness. This package is the only place in skillshot that imports zenoh.
 
 Threading contract: handlers and callbacks run on Zenoh's receive threads. Keep them short
-(decode, hand off, reply); a server whose work is long passes ``workers > 0`` to
-:meth:`Bus.serve` so the receive thread is never blocked.
+(decode, hand off, reply); a server whose work is long, or must stay on one thread (an
+OpenGL context, a CUDA stream), passes an ``executor`` to :meth:`Bus.serve` so the receive
+thread is never blocked.
 
 Never fork a process after opening a Bus (Zenoh's threads do not survive fork): start
 children with ``subprocess`` or the ``spawn`` multiprocessing context.
@@ -16,7 +17,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor
 from typing import Any, TypeVar
 
 import zenoh
@@ -93,12 +94,12 @@ class Client:
     @property
     def available(self) -> bool:
         """Whether a server is currently declared at the key."""
-        return self._querier.matching_status
+        return self._querier.matching_status.matching
 
     def wait_available(self, timeout: float) -> bool:
         """Poll until a server is declared at the key or ``timeout`` passes."""
         deadline = time.monotonic() + timeout
-        while not self._querier.matching_status:
+        while not self._querier.matching_status.matching:
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.01)
@@ -226,7 +227,6 @@ class Bus:
         self.keys = Keys(run_id)
         self._session = zenoh.open(_zenoh_config(config))
         self._closables: list[Any] = []
-        self._pools: list[ThreadPoolExecutor] = []
         self._closed = False
 
     def __enter__(self) -> Bus:
@@ -252,14 +252,15 @@ class Bus:
         handler: Callable[[M], Message],
         request_type: type[M],
         service: str,
-        workers: int = 0,
+        executor: Executor | None = None,
     ) -> None:
         """Answer requests at ``key`` with ``handler(request) -> reply``.
 
         A request that fails to decode, or a handler that raises, gets an :class:`ErrorReply`
-        naming the problem; the server keeps serving. ``workers=0`` runs the handler on
-        Zenoh's receive thread (lowest latency, for sub-millisecond handlers); ``workers>0``
-        hands requests to a thread pool (for handlers that take long).
+        naming the problem; the server keeps serving. Without ``executor`` the handler runs on
+        Zenoh's receive thread (lowest latency, for sub-millisecond handlers); with one, each
+        request is handed to it (long handlers; handlers bound to one thread). The caller
+        owns the executor and shuts it down.
         """
         def answer(query: zenoh.Query) -> None:
             with query:
@@ -277,10 +278,8 @@ class Bus:
                                        field=getattr(exc, "field", None) if isinstance(exc, WireError) else None)
                     query.reply_err(encode(error))
 
-        if workers > 0:
-            pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"serve-{service}")
-            self._pools.append(pool)
-            on_query: Callable[[zenoh.Query], None] = lambda q: pool.submit(answer, q)  # noqa: E731
+        if executor is not None:
+            on_query: Callable[[zenoh.Query], None] = lambda q: executor.submit(answer, q)  # noqa: E731
         else:
             on_query = answer
         self._closables.append(self._session.declare_queryable(key, on_query))
@@ -380,6 +379,4 @@ class Bus:
                 closable.undeclare() if hasattr(closable, "undeclare") else closable.close()
             except Exception:  # a peer may already be gone; closing must still finish
                 log.debug("error while closing %r", closable, exc_info=True)
-        for pool in self._pools:
-            pool.shutdown(wait=False, cancel_futures=True)
         self._session.close()

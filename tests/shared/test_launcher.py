@@ -44,6 +44,11 @@ def test_status_lists_live_services_of_a_running_stack(processes, run_id, port):
     result = skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}")
     assert result.returncode == 0, result.stdout + result.stderr
     assert "router" in result.stdout
+    assert skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}",
+                     "--require", "router/0").returncode == 0
+    missing = skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}",
+                        "--require", "router/0", "--require", "judge/0")
+    assert missing.returncode == 1 and "judge/0" in missing.stdout
     up.send_signal(signal.SIGINT)
     assert up.wait(timeout=20) == 0
     time.sleep(0.2)

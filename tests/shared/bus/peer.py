@@ -7,6 +7,7 @@ import argparse
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +44,7 @@ def main() -> None:
         actions = request.noise if request.noise is not None else np.zeros((16, 7), np.float32)
         return ActionChunk(actions=np.asarray(actions, np.float32), source="policy", checkpoint="c1")
 
-    bus.serve(bus.keys.policy("stack3"), infer, PolicyRequest, "policy", workers=2)
+    bus.serve(bus.keys.policy("stack3"), infer, PolicyRequest, "policy", executor=ThreadPoolExecutor(2))
     stream = bus.publisher(bus.keys.obs("r0"), lossless=True, express=False)
     frames = bus.publisher(bus.keys.obs("cam"), lossless=False)
 

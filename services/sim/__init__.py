@@ -1,0 +1,1 @@
+"""The sim service: one MuJoCo robot per process, on the bus."""
