@@ -66,7 +66,7 @@ class ModelConfig(JsonConfig):
     # Expected (height, width) of every camera image.
     image_size: tuple[int, int] = (96, 96)
     # Conv channels of the per-camera CNN, one stride-2 3x3 conv per entry (the first is 5x5).
-    cnn_channels: tuple[int, ...] = (32, 64, 64, 128)
+    cnn_channels: tuple[int, ...] = (16, 32, 64, 64)
     # Spatial-softmax keypoints per camera (robomimic-style); each gives an (x, y) feature pair.
     cnn_keypoints: int = 32
     # Random-shift augmentation in pixels applied to training images (0 disables); DrQ-style.

@@ -89,7 +89,12 @@ def random_shift(images: torch.Tensor, pad: int, rng: np.random.Generator) -> to
 
 
 class ObservationEncoder(nn.Module):
-    """Fuses proprio, object state (state modes), camera features (rgb modes) and the text embedding."""
+    """Fuses proprio, object state (state modes), camera features (rgb modes) and the text embedding.
+
+    The text enters through its own input projection, applied to each distinct string of a batch once
+    (a batch holds a handful of instructions, repeated), then gathered: the same function as
+    concatenating it with the other inputs, without projecting 384 numbers per window.
+    """
 
     def __init__(self, config: ModelConfig):
         super().__init__()
@@ -98,15 +103,18 @@ class ObservationEncoder(nn.Module):
             {name: CameraEncoder(config.cnn_channels, config.cnn_keypoints) for name in config.cameras}
             if config.uses_images else {}
         )
-        in_dim = config.proprio_dim + config.text_dim
+        in_dim = config.proprio_dim
         if config.uses_object_state:
             in_dim += config.objects_dim
         in_dim += sum(encoder.out_dim for encoder in self.cameras.values())
-        self.fuse = mlp(in_dim, config.hidden_dim, config.cond_dim, num_hidden=1)
+        self.features_in = nn.Linear(in_dim, config.hidden_dim)
+        self.text_in = nn.Linear(config.text_dim, config.hidden_dim, bias=False)
+        self.out = nn.Sequential(nn.SiLU(), nn.Linear(config.hidden_dim, config.cond_dim))
 
     def forward(self, proprio: torch.Tensor, objects: torch.Tensor | None, images: dict[str, torch.Tensor],
-                text: torch.Tensor, augment_rng: np.random.Generator | None = None) -> torch.Tensor:
-        parts = [proprio, text]
+                text: tuple[torch.Tensor, torch.Tensor], augment_rng: np.random.Generator | None = None) -> torch.Tensor:
+        """``text`` is (distinct embeddings ``[U, text_dim]``, index ``[B]`` of each window's row)."""
+        parts = [proprio]
         if self.config.uses_object_state:
             parts.append(objects)
         for name, encoder in self.cameras.items():
@@ -114,4 +122,8 @@ class ObservationEncoder(nn.Module):
             if augment_rng is not None:
                 pixels = random_shift(pixels, self.config.image_shift, augment_rng)
             parts.append(encoder(pixels))
-        return self.fuse(torch.cat(parts, dim=-1))
+        embeddings, index = text
+        text_hidden = self.text_in(embeddings)
+        if len(embeddings) > 1:  # one distinct string broadcasts over the batch as it is
+            text_hidden = text_hidden[index]
+        return self.out(self.features_in(torch.cat(parts, dim=-1)) + text_hidden)

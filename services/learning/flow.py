@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 # pi0 keeps t away from exactly 0 so the velocity target is never evaluated on clean data alone.
@@ -29,8 +30,9 @@ def time_embedding(t: torch.Tensor, dim: int, min_period: float = 4e-3, max_peri
 class FlowHead(nn.Module):
     """MLP velocity field v(x_t, t | cond) over a flat target of ``target_dim`` numbers.
 
-    The first layer is split into x, cond and time parts so a sampler can project the condition once per
-    call and the fixed inference times once per call, leaving only the x path inside the Euler loop.
+    The first layer is split into x, cond and time parts so a sampler projects the condition and the fixed
+    inference times once per call, leaving only the x path inside the Euler loop; the loop calls the
+    functional ops directly because at batch 1 module-call overhead costs as much as the matmuls.
     """
 
     def __init__(self, target_dim: int, cond_dim: int, hidden_dim: int, num_layers: int, time_embed_dim: int):
@@ -40,21 +42,20 @@ class FlowHead(nn.Module):
         self.x_in = nn.Linear(target_dim, hidden_dim, bias=False)
         self.cond_in = nn.Linear(cond_dim, hidden_dim)
         self.time_in = nn.Linear(time_embed_dim, hidden_dim, bias=False)
-        layers: list[nn.Module] = []
-        for _ in range(num_layers - 1):
-            layers += [nn.SiLU(), nn.Linear(hidden_dim, hidden_dim)]
-        layers += [nn.SiLU(), nn.Linear(hidden_dim, target_dim)]
-        self.trunk = nn.Sequential(*layers)
+        self.hidden = nn.ModuleList(nn.Linear(hidden_dim, hidden_dim) for _ in range(num_layers - 1))
+        self.out = nn.Linear(hidden_dim, target_dim)
 
     def project_time(self, t: torch.Tensor) -> torch.Tensor:
         return self.time_in(time_embedding(t, self.time_embed_dim))
 
-    def velocity(self, x: torch.Tensor, cond_hidden: torch.Tensor, time_hidden: torch.Tensor) -> torch.Tensor:
-        """``cond_hidden = cond_in(cond)``, ``time_hidden = project_time(t)``, both broadcastable to x's batch."""
-        return self.trunk(self.x_in(x) + cond_hidden + time_hidden)
+    def _trunk(self, pre_activation: torch.Tensor) -> torch.Tensor:
+        h = pre_activation
+        for layer in self.hidden:
+            h = F.linear(F.silu(h), layer.weight, layer.bias)
+        return F.linear(F.silu(h), self.out.weight, self.out.bias)
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        return self.velocity(x, self.cond_in(cond), self.project_time(t))
+        return self._trunk(self.x_in(x) + self.cond_in(cond) + self.project_time(t))
 
     def loss(self, target: torch.Tensor, cond: torch.Tensor, rng: np.random.Generator, alpha: float, beta: float,
              weights: torch.Tensor | None = None) -> torch.Tensor:
@@ -71,11 +72,13 @@ class FlowHead(nn.Module):
     @torch.inference_mode()
     def sample(self, noise: torch.Tensor, cond: torch.Tensor, num_steps: int) -> torch.Tensor:
         """Euler-integrate from ``noise`` at t = 1 to t = 0; ``cond`` is ``[B, cond_dim]`` for ``noise [B, D]``."""
-        cond_hidden = self.cond_in(cond)
         dt = 1.0 / num_steps
         times = 1.0 - dt * torch.arange(num_steps, dtype=torch.float32)
-        time_hidden = self.project_time(times)
+        # [steps, B, hidden]: everything of the first layer that does not depend on x.
+        offsets = self.cond_in(cond).unsqueeze(0) + self.project_time(times).unsqueeze(1)
+        x_weight = self.x_in.weight.t()
         x = noise
         for step in range(num_steps):
-            x = x - dt * self.velocity(x, cond_hidden, time_hidden[step])
+            velocity = self._trunk(torch.addmm(offsets[step], x, x_weight))
+            x = torch.add(x, velocity, alpha=-dt)
         return x

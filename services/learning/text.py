@@ -141,15 +141,20 @@ class TextTable:
         for text, vector in zip(missing, self._encoder.embed(missing), strict=True):
             self._vectors[text] = torch.from_numpy(vector).reshape(1, self.dim)
 
-    def lookup(self, texts: Sequence[str]) -> torch.Tensor:
-        """float32 ``[len(texts), dim]``."""
+    def lookup(self, texts: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(distinct embeddings ``[U, dim]``, int64 index ``[len(texts)]`` into them)."""
+        rows: dict[str, int] = {}
+        index = []
         for text in texts:
             if not isinstance(text, str):
                 raise TypeError(f"instruction must be a str, got {type(text).__name__}")
-        self._embed_missing(texts)
-        if len(texts) == 1:
-            return self._vectors[texts[0]]
-        return torch.cat([self._vectors[t] for t in texts])
+            index.append(rows.setdefault(text, len(rows)))
+        self._embed_missing(list(rows))
+        if len(rows) == 1:
+            matrix = self._vectors[texts[0]]
+        else:
+            matrix = torch.cat([self._vectors[t] for t in rows])
+        return matrix, torch.tensor(index, dtype=torch.int64)
 
     def state(self) -> tuple[list[str], torch.Tensor]:
         """(strings, ``[N, dim]`` embeddings) for a checkpoint."""

@@ -21,7 +21,7 @@ def _policy(config=None, windows=None) -> FlowPolicy:
 
 def test_overfits_tiny_dataset(tmp_path):
     windows = make_windows(128, seed=0)
-    result = train(windows, quick_train_config(steps=700, batch_size=128, log_every=20), tmp_path,
+    result = train(windows, quick_train_config(steps=800, batch_size=128, lr=3e-3, log_every=20), tmp_path,
                    model_config=small_config())
     first, last = result.losses[0][1], result.losses[-1][1]
     assert first / last >= 10, result.losses

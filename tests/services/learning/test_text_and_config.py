@@ -45,7 +45,8 @@ def test_sentence_model_loads_offline_and_places_related_skills_together():
 
 def test_text_table_keeps_known_strings_without_an_encoder():
     table = TextTable("minilm", 384, {"stack the cubes": np.ones(384, np.float32)})
-    assert table.lookup(["stack the cubes"]).shape == (1, 384)
+    matrix, index = table.lookup(["stack the cubes", "stack the cubes"])
+    assert matrix.shape == (1, 384) and index.tolist() == [0, 0]
     assert table._encoder is None
     with pytest.raises(TypeError, match="str"):
         table.lookup([3])

@@ -1,0 +1,172 @@
+"""Benchmark the learned components in-process: inference latency per chunk and training throughput.
+
+Rows: policy chunk latency (p50, p99; 10 Euler steps, the full observation -> chunk path including the
+spec check) for the ``state`` and ``rgb`` configs at batch 1 and 8; value-model scoring latency
+(8 flow samples averaged); training samples/s for both configs. Target from the issue: ``state``,
+batch 1, p50 <= 2 ms in-process on this CPU; a 3,000-step, batch-256 ``state`` run should take ~10 s.
+
+    python bench/learning.py [--threads 1] [--latency-calls 300] [--train-steps 200]
+
+Hooks: rows that need the sim and the bus (latency over the bus, success vs number of demos, skill
+success from perturbed starts, value-model trigger accuracy on sim rollouts) are produced by the
+functions in ``LATER_ROWS``; they return nothing until the servers and sim experiments exist.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from services.learning import (
+    ArrayWindows,
+    FlowPolicy,
+    ModelConfig,
+    TrainConfig,
+    ValueModel,
+    ValueModelConfig,
+    train,
+)
+from services.learning.features import ACTION, ACTION_IS_PAD, OBJECTS, STATE, image_key
+
+PROPRIO, OBJECTS_DIM, HORIZON, ACTION_DIM, SIZE = 9, 14, 16, 7, 96
+INSTRUCTION = "stack the red cube on the green cube, then the blue cube on the red cube"
+TARGET_STATE_P50_MS = 2.0
+REFERENCE_3000_STEPS_S = 10.0
+
+
+@dataclass(frozen=True)
+class Row:
+    metric: str
+    config: str
+    batch: int
+    value: float
+    unit: str
+    target: str = ""
+    ratio: str = ""  # value / target where a target exists (<= 1 meets a "<=" target)
+
+
+def synthetic_windows(count: int, images: bool, seed: int = 0) -> ArrayWindows:
+    rng = np.random.default_rng(seed)
+    arrays = {
+        STATE: rng.standard_normal((count, PROPRIO)).astype(np.float32),
+        OBJECTS: rng.standard_normal((count, OBJECTS_DIM)).astype(np.float32),
+        ACTION: rng.standard_normal((count, HORIZON, ACTION_DIM)).astype(np.float32),
+        ACTION_IS_PAD: np.zeros((count, HORIZON), dtype=bool),
+    }
+    if images:
+        for camera in ("front", "wrist"):
+            arrays[image_key(camera)] = rng.integers(0, 256, (count, SIZE, SIZE, 3), dtype=np.uint8)
+    return ArrayWindows(arrays, [INSTRUCTION] * count)
+
+
+def model_config(obs_mode: str, value: bool = False) -> ModelConfig:
+    # The hashed text encoder keeps the bench free of the sentence model's load time; inference cost is
+    # the same either way because every known instruction's embedding is cached.
+    cls = ValueModelConfig if value else ModelConfig
+    return cls(obs_mode=obs_mode, proprio_dim=PROPRIO, objects_dim=OBJECTS_DIM, text_encoder="hashed")
+
+
+def observation(windows: ArrayWindows, index: int, obs_mode: str) -> dict:
+    window = windows[index]
+    cameras = {c: window[image_key(c)] for c in ("front", "wrist")} if obs_mode != "state" else {}
+    return {"cameras": cameras, "state": {"proprio": window[STATE], "objects": window[OBJECTS]},
+            "instruction": INSTRUCTION}
+
+
+def percentiles_ms(call: Callable[[], object], calls: int, warmup: int = 10) -> tuple[float, float]:
+    for _ in range(warmup):
+        call()
+    times = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - start)
+    return float(np.percentile(times, 50) * 1e3), float(np.percentile(times, 99) * 1e3)
+
+
+def latency_rows(calls: int) -> list[Row]:
+    rows = []
+    for obs_mode in ("state", "rgb"):
+        windows = synthetic_windows(8, images=obs_mode != "state")
+        torch.manual_seed(0)
+        policy = FlowPolicy(model_config(obs_mode)).eval()
+        value = ValueModel(model_config(obs_mode, value=True)).eval()
+        n = calls if obs_mode == "state" else max(20, calls // 5)
+        for batch in (1, 8):
+            observations = [observation(windows, i, obs_mode) for i in range(batch)]
+            p50, p99 = percentiles_ms(partial(policy.sample_batch, observations), n)
+            target = TARGET_STATE_P50_MS if (obs_mode, batch) == ("state", 1) else None
+            rows.append(Row("policy chunk p50", obs_mode, batch, p50, "ms", f"<= {target}" if target else "",
+                            f"{p50 / target:.2f}" if target else ""))
+            rows.append(Row("policy chunk p99", obs_mode, batch, p99, "ms"))
+            chunks = windows.arrays[ACTION][:batch]
+            p50, p99 = percentiles_ms(partial(value.score_batch, observations, chunks), n)
+            rows.append(Row("value score p50 (8 samples)", obs_mode, batch, p50, "ms"))
+            rows.append(Row("value score p99 (8 samples)", obs_mode, batch, p99, "ms"))
+    return rows
+
+
+def training_rows(steps: int, threads: int) -> list[Row]:
+    rows = []
+    for obs_mode, batch_size, run_steps in (("state", 256, steps), ("rgb", 64, max(5, steps // 10))):
+        windows = synthetic_windows(1024 if obs_mode == "state" else 256, images=obs_mode != "state")
+        config = TrainConfig(steps=run_steps, batch_size=batch_size, progress=False, num_threads=threads,
+                             warmup_steps=0, log_every=run_steps)
+        with tempfile.TemporaryDirectory() as out:
+            result = train(windows, config, out, model_config=model_config(obs_mode))
+        rows.append(Row("train samples/s", obs_mode, batch_size, result.samples_per_second, "samples/s"))
+        if obs_mode == "state":
+            projected = 3000 * batch_size / result.samples_per_second
+            rows.append(Row("3000 steps x 256 (projected)", obs_mode, batch_size, projected, "s",
+                            f"~{REFERENCE_3000_STEPS_S:.0f} (spike MLP)", f"{projected / REFERENCE_3000_STEPS_S:.2f}"))
+    return rows
+
+
+def bus_latency_rows(args: argparse.Namespace) -> list[Row]:
+    """Hook for services/policy: chunk latency through the policy server (p50, p99, batch 1 and 8)."""
+    return []
+
+
+def sim_success_rows(args: argparse.Namespace) -> list[Row]:
+    """Hook for the sim experiments: success vs 10/25/50 demos, skill success, trigger accuracy."""
+    return []
+
+
+LATER_ROWS: list[Callable[[argparse.Namespace], list[Row]]] = [bus_latency_rows, sim_success_rows]
+
+
+def markdown(rows: list[Row]) -> str:
+    lines = ["| metric | config | batch | value | unit | target | ratio |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        shown = f"{r.value:.3f}" if r.value < 100 else f"{r.value:,.0f}"
+        lines.append(f"| {r.metric} | {r.config} | {r.batch} | {shown} | {r.unit} | {r.target} | {r.ratio} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (the CPU is shared)")
+    parser.add_argument("--latency-calls", type=int, default=300, help="timed calls per state row (rgb: 1/5)")
+    parser.add_argument("--train-steps", type=int, default=200, help="timed steps of the state run (rgb: 1/10)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    rows = latency_rows(args.latency_calls) + training_rows(args.train_steps, args.threads)
+    for extra in LATER_ROWS:
+        rows += extra(args)
+    print(f"torch {torch.__version__}, {args.threads} thread(s), in-process, CPU\n")
+    print(markdown(rows))
+
+
+if __name__ == "__main__":
+    main()
