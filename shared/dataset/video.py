@@ -12,6 +12,7 @@ Codecs (frame ``i`` always has pts ``i`` in time base 1/fps, so video time == co
 
 from __future__ import annotations
 
+import os
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -59,6 +60,8 @@ class VideoEncoder:
 
     def __init__(self, path: Path, *, fps: int, width: int, height: int, codec: str, lossless: bool):
         encoder, pix_fmt, options = encoder_settings(codec, lossless, width, height)
+        if encoder == "libsvtav1":
+            os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole config per stream otherwise
         self.path = path
         self.width, self.height = width, height
         self.frames = 0

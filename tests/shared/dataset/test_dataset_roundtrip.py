@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 
+import av
 import numpy as np
 import pytest
 from dataset_helpers import FEATURES, make_frame, new_dataset, noise_image, smooth_image, write_episode
 
-from shared.dataset import DatasetError, DatasetReader
+from shared.dataset import DatasetError, DatasetReader, validate
 
 
 def _extras(t: int) -> dict:
@@ -49,9 +50,13 @@ def test_round_trip_every_column_lossless_exact(tmp_path):
     assert meta1["kind"] == "shooting" and meta1["round"] == -1 and meta1["success"] is False
 
 
-def test_lossy_h264_within_tolerance(tmp_path):
-    with new_dataset(tmp_path / "ds") as w:
+@pytest.mark.parametrize("codec", ["h264", "av1"])
+def test_lossy_codecs_within_tolerance(tmp_path, codec):
+    if codec == "av1" and "libsvtav1" not in av.codecs_available:
+        pytest.skip("this PyAV build has no libsvtav1")
+    with new_dataset(tmp_path / "ds", video_codec=codec) as w:
         write_episode(w, 20, seed=3)
+    assert validate(tmp_path / "ds").ok
     frames = DatasetReader(tmp_path / "ds").load_episode(0)["observation.images.front"]
     want = np.stack([smooth_image(t, 3) for t in range(20)])
     assert frames.shape == want.shape
