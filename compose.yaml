@@ -40,6 +40,18 @@ services:
       timeout: 5s
       retries: 3
 
+  recorder:
+    <<: *skillshot-service
+    command: ["recorder", "--instance", "0"]
+    environment:
+      <<: *skillshot-env
+      SKILLSHOT_ROOT: /data/datasets
+    healthcheck:
+      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "recorder/0"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
 volumes:
   datasets:
   checkpoints:

@@ -125,6 +125,24 @@ class ActionChunk(Message):
 
 
 @dataclasses.dataclass(frozen=True)
+class StepRequest(Message):
+    """Execute N actions on a sim (lock-step), labelled with who chose them.
+
+    ``segment`` (the repair segment's index within the episode, -1 outside one), ``value`` (the
+    critic's score of this chunk, if scored) and ``stage`` (the stage being repaired, -1 when
+    unknown) travel into every :class:`Frame` the sim publishes, so the recorder can label the
+    frames without relying on message order across keys.
+    """
+
+    TYPE: ClassVar[str] = "step_request"
+    actions: Any = spec_field(Array("float32", (None, None)))
+    source: str = spec_field(Str(nonempty=True), default="policy")
+    segment: int = spec_field(Int(min=-1), default=-1)
+    value: Any = spec_field(Optional(Float()), default=None)
+    stage: int = spec_field(Int(min=-1), default=-1)
+
+
+@dataclasses.dataclass(frozen=True)
 class StepResult(Message):
     """A sim's answer to ``reset`` / ``step``: the observation after the last applied action.
 
@@ -146,6 +164,9 @@ class Frame(Message):
     observation: Observation = spec_field(Nested(Observation))
     action: Any = spec_field(Array("float32", (None,)))
     source: str = spec_field(Str(nonempty=True))  # "policy", a skill's name, "expert", "hold"
+    segment: int = spec_field(Int(min=-1), default=-1)  # repair segment index, -1 outside one
+    value: Any = spec_field(Optional(Float()), default=None)  # critic score of the chunk, if scored
+    stage: int = spec_field(Int(min=-1), default=-1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -304,7 +325,7 @@ class Reply(Message):
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.TYPE: cls
     for cls in (
-        Observation, ActionChunk, StepResult, Frame, Snapshot, PolicyRequest, ValueRequest, ValueScore, SkillDescription,
+        Observation, ActionChunk, StepRequest, StepResult, Frame, Snapshot, PolicyRequest, ValueRequest, ValueScore, SkillDescription,
         JudgeRequest, JudgeVerdict, EpisodeEvent, CheckpointAnnouncement, ErrorReply, Command, Reply,
     )
 }

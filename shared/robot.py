@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from shared.bus import Bus
-from shared.messages import ActionChunk, Command, Reply, Snapshot, StepResult
+from shared.messages import Command, Reply, Snapshot, StepRequest, StepResult
 
 
 class Robot(ABC):
@@ -25,8 +25,12 @@ class Robot(ABC):
         """Start a new episode (``seed`` None: the robot's next seed); returns the first observation."""
 
     @abstractmethod
-    def step(self, actions: np.ndarray, source: str = "policy") -> StepResult:
-        """Execute an N x 7 chunk (all actions validated before the first moves); last observation back."""
+    def step(self, actions: np.ndarray, source: str = "policy", segment: int = -1,
+             value: float | None = None, stage: int = -1) -> StepResult:
+        """Execute an N x 7 chunk (all validated before the first moves); the last observation comes back.
+
+        ``source`` / ``segment`` / ``value`` / ``stage`` label the recorded frames (see StepRequest).
+        """
 
     @abstractmethod
     def state(self) -> dict[str, Any]:
@@ -64,9 +68,11 @@ class RemoteRobot(Robot):
     def reset(self, seed: int | None = None) -> StepResult:
         return self._reset.call(Command(name="reset", args={} if seed is None else {"seed": seed}))
 
-    def step(self, actions: np.ndarray, source: str = "policy") -> StepResult:
+    def step(self, actions: np.ndarray, source: str = "policy", segment: int = -1,
+             value: float | None = None, stage: int = -1) -> StepResult:
         actions = np.asarray(actions, np.float32)
-        return self._step.call(ActionChunk(actions=actions[None] if actions.ndim == 1 else actions, source=source))
+        return self._step.call(StepRequest(actions=actions[None] if actions.ndim == 1 else actions, source=source,
+                                           segment=segment, value=value, stage=stage))
 
     def state(self) -> dict[str, Any]:
         return self._state.call(Command(name="state")).data

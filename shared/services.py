@@ -21,6 +21,7 @@ SERVICES: dict[str, ServiceEntry] = {
     "router": ServiceEntry("services.router", "Zenoh router: every other service connects to it"),
     "sim": ServiceEntry("services.sim", "simulated robot: observations, lock-step step/reset, privileged state",
                         args=("--task", "stack3"), instance="r0"),
+    "recorder": ServiceEntry("services.recorder", "writes every episode of the run to LeRobot v3 datasets; Rerun"),
 }
 
 ROUTER = "router"

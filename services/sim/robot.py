@@ -67,7 +67,8 @@ class SimRobot(Robot):
             self._last_obs = obs
             return self._result(obs, 0, False)
 
-    def step(self, actions: np.ndarray, source: str = "policy") -> StepResult:
+    def step(self, actions: np.ndarray, source: str = "policy", segment: int = -1,
+             value: float | None = None, stage: int = -1) -> StepResult:
         actions = np.asarray(actions)
         if actions.ndim != 2 or actions.shape[0] == 0:
             raise WireError(f"action chunk must be N x 7 with N >= 1, got shape {actions.shape}", "actions")
@@ -83,7 +84,7 @@ class SimRobot(Robot):
             for action in actions:
                 if self.on_frame is not None:
                     self.on_frame(Frame(observation=self._observation(obs), action=np.asarray(action, np.float32),
-                                        source=source))
+                                        source=source, segment=segment, value=value, stage=stage))
                 obs, _, _, truncated, _ = self.env.step(action)
                 applied += 1
                 done = bool(truncated) or self.env.step_count >= self.env.max_steps

@@ -1,7 +1,7 @@
 """The sim service: a :class:`SimRobot` on the bus.
 
 Queries (``skillshot/<run>/robot/<id>/sim/<op>``): ``reset`` (Command{seed}) and ``step``
-(ActionChunk) reply with a StepResult; ``state`` replies with privileged ground truth;
+(StepRequest) reply with a StepResult; ``state`` replies with privileged ground truth;
 ``snapshot`` / ``restore`` move a Snapshot. Every tick publishes the observation (latest-only
 camera stream) and, if enabled, the executed Frame (lossless, for the recorder).
 
@@ -23,7 +23,7 @@ import numpy as np
 
 from services.sim.config import SimConfig
 from services.sim.robot import SimRobot
-from shared.messages import ActionChunk, Command, EpisodeEvent, Reply, Snapshot, StepResult
+from shared.messages import ActionChunk, Command, EpisodeEvent, Reply, Snapshot, StepRequest, StepResult
 from shared.service import Service
 from sim.env import Env
 
@@ -54,7 +54,7 @@ class SimService(Service):
             "restore": (robot.restore, Snapshot),
         }
         if cfg.sim_mode == "lockstep":
-            ops["step"] = (lambda chunk: robot.step(chunk.actions, chunk.source), ActionChunk)
+            ops["step"] = (lambda r: robot.step(r.actions, r.source, r.segment, r.value, r.stage), StepRequest)
         for op, (handler, request_type) in ops.items():
             bus.serve(bus.keys.sim(robot_id, op), handler, request_type, "sim", executor=self.worker)
         self._stop = threading.Event()

@@ -57,9 +57,8 @@ def test_every_config_field_has_help():
 
 def test_bad_config_exits_2_with_message(processes):
     proc = processes.start("-m", "services.router", "--mode", "peer")
-    out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 2
-    assert "must run in mode 'router'" in out
+    assert proc.wait(timeout=30) == 2
+    processes.wait_for_line(proc, "must run in mode 'router'", timeout=5)
 
 
 def test_service_answers_info_and_stops_on_sigterm(processes, run_id, port):

@@ -1,0 +1,151 @@
+"""EpisodeAssembler against a real DatasetWriter: labels and order never depend on arrival order."""
+
+import numpy as np
+import pytest
+
+from services.recorder.episodes import EpisodeAssembler
+from services.recorder.features import features_for_frame
+from shared.dataset import DatasetReader, DatasetWriter, validate
+from shared.messages import EpisodeEvent, Frame, Observation
+
+
+def frame(episode, step, segment=-1, source="policy", value=None):
+    obs = Observation(robot_id="r0", step=step, time=step / 10, episode=episode,
+                      cameras={"front": np.full((16, 16, 3), step % 250, np.uint8)},
+                      state={"proprio": np.full(9, step, np.float32), "objects": np.zeros(6, np.float32)})
+    return Frame(observation=obs, action=np.full(7, step / 100, np.float32), source=source, segment=segment,
+                 value=value, stage=1 if segment >= 0 else -1)
+
+
+def event(episode, event_kind, **data):
+    return EpisodeEvent(robot_id="r0", episode=episode, step=0, kind=event_kind, data=data)
+
+
+class Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+@pytest.fixture
+def setup(tmp_path):
+    writers = {}
+
+    def open_sink(start, first):
+        if "w" not in writers:
+            writers["w"] = DatasetWriter.create(tmp_path / "ds", fps=10, features=features_for_frame(first),
+                                                lossless=True)
+        return writers["w"]
+
+    clock = Clock()
+    assembler = EpisodeAssembler("r0", open_sink, end_timeout_s=2.0, clock=clock)
+    yield assembler, clock, tmp_path / "ds", writers
+    if "w" in writers:
+        writers["w"].close()
+
+
+def shooting_episode(ep):
+    """10 frames: policy 0-3, skill segment 0 (4-6, accepted), policy 7-9."""
+    frames = [frame(ep, t, value=0.4 if t == 0 else None) for t in range(4)]
+    frames += [frame(ep, t, segment=0, source="pick") for t in range(4, 7)]
+    frames += [frame(ep, t) for t in range(7, 10)]
+    return frames
+
+
+def test_frames_before_start_and_verdict_after_frames(setup):
+    assembler, _, root, writers = setup
+    frames = shooting_episode(0)
+    for f in frames[:6]:
+        assembler.on_frame(f)  # the start event is late
+    assembler.on_event(event(0, "episode_start", task="stack the cubes", kind="shooting", round=1))
+    for f in frames[6:]:
+        assembler.on_frame(f)
+    assert assembler.stats.frames_written == 4  # segment 0 and what follows wait for its verdict
+    assembler.on_event(event(0, "verify", segment=0, accepted=True))
+    assert assembler.stats.frames_written == 10
+    assembler.on_event(event(0, "episode_end", frames=10, outcome={"success": True, "progress": 1.0}))
+    assert assembler.stats.committed == 1
+    writers["w"].close()
+    data = DatasetReader(root).load_episode(0, images=False)
+    assert list(data["frame_index"]) == list(range(10))
+    assert list(data["segment_index"]) == [-1] * 4 + [0] * 3 + [-1] * 3
+    assert list(data["segment_accepted"]) == [False] * 4 + [True] * 3 + [False] * 3
+    assert list(data["intervention"]) == [False] * 4 + [True] * 3 + [False] * 3
+    assert list(data["control_source"]) == ["policy"] * 4 + ["pick"] * 3 + ["policy"] * 3
+    assert data["value"][0] == pytest.approx(0.4) and np.isnan(data["value"][1])
+    assert validate(root).ok
+
+
+def test_end_before_last_frames_waits_for_them(setup):
+    assembler, _, root, writers = setup
+    frames = shooting_episode(0)
+    assembler.on_event(event(0, "episode_start", task="t", kind="shooting"))
+    assembler.on_event(event(0, "verify", segment=0, accepted=False))
+    assembler.on_event(event(0, "episode_end", frames=10, outcome={"success": False}))
+    for f in frames:
+        assembler.on_frame(f)
+    assert assembler.stats.committed == 1 and assembler.stats.incomplete == 0
+    writers["w"].close()
+    data = DatasetReader(root).load_episode(0, images=False)
+    assert not data["segment_accepted"].any()
+
+
+def test_segment_without_verdict_at_episode_end_is_rejected(setup):
+    assembler, _, root, writers = setup
+    assembler.on_event(event(0, "episode_start", task="t", kind="shooting"))
+    for f in shooting_episode(0):
+        assembler.on_frame(f)
+    # the shooter's events arrive in order on one key: after episode_end no verdict can follow
+    assembler.on_event(event(0, "episode_end", frames=10, outcome={"success": False}))
+    assert assembler.stats.committed == 1
+    writers["w"].close()
+    assert not DatasetReader(root).load_episode(0, images=False)["segment_accepted"].any()
+
+
+def test_missing_frames_commit_marked_incomplete_after_timeout(setup):
+    assembler, clock, root, writers = setup
+    assembler.on_event(event(0, "episode_start", task="t", kind="eval"))
+    for f in shooting_episode(0)[:4]:
+        assembler.on_frame(f)
+    assembler.on_event(event(0, "episode_end", frames=10, outcome={"success": False}))
+    assert assembler.stats.committed == 0
+    clock.now = 3.0
+    assembler.drain()
+    assert assembler.stats.committed == 1 and assembler.stats.incomplete == 1
+    writers["w"].close()
+    meta = DatasetReader(root).episodes[0]["meta"]
+    assert meta["incomplete"] is True and meta["missing_frames"] == 6
+
+
+def test_discarded_episode_leaves_nothing_and_next_one_records(setup):
+    assembler, _, root, writers = setup
+    assembler.on_event(event(0, "episode_start", task="t", kind="shooting"))
+    for f in shooting_episode(0)[:5]:
+        assembler.on_frame(f)
+    assembler.on_event(event(0, "discard", reason="retry budget exhausted"))
+    for f in shooting_episode(0)[5:]:
+        assembler.on_frame(f)  # late frames of the discarded episode
+    assembler.on_event(event(1, "episode_start", task="t", kind="shooting"))
+    for f in [frame(1, t) for t in range(3)]:
+        assembler.on_frame(f)
+    assembler.on_event(event(1, "episode_end", frames=3, outcome={"success": True}))
+    assert assembler.stats.discarded == 1 and assembler.stats.committed == 1
+    writers["w"].close()
+    reader = DatasetReader(root)
+    assert reader.num_episodes == 1
+    assert reader.episodes[0]["meta"]["sim_episode"] == 1
+    assert reader.load_episode(0, images=False)["frame_index"].tolist() == [0, 1, 2]
+
+
+def test_unannounced_sim_episode_is_skipped(setup):
+    assembler, _, root, writers = setup
+    for f in [frame(0, t) for t in range(3)]:
+        assembler.on_frame(f)  # someone reset and stepped the sim without an episode_start
+    assembler.on_event(event(1, "episode_start", task="t", kind="eval"))
+    for f in [frame(1, t) for t in range(2)]:
+        assembler.on_frame(f)
+    assembler.on_event(event(1, "episode_end", frames=2, outcome={}))
+    writers["w"].close()
+    assert DatasetReader(root).num_episodes == 1
