@@ -201,13 +201,14 @@ class DatasetReader:
     def task_of(self, episode: int) -> str:
         return self.episodes[episode]["task"]
 
-    def windows(self, horizon: int = 16, filters: WindowFilters | None = None, **filter_kwargs: Any) -> WindowDataset:
+    def windows(self, horizon: int = 16, filters: WindowFilters | None = None, *, image_cache_mb: float = 1024,
+                **filter_kwargs: Any) -> WindowDataset:
         """Training windows (see :class:`WindowDataset`); filters as a WindowFilters or as its keywords:
         ``episodes`` (list of positions or predicate on an episode dict), ``accepted_repairs_only``,
         ``images``."""
         if filters is not None and filter_kwargs:
             raise DatasetError("pass either filters=WindowFilters(...) or filter keywords, not both")
-        return WindowDataset(self, horizon, filters or WindowFilters(**filter_kwargs))
+        return WindowDataset(self, horizon, filters or WindowFilters(**filter_kwargs), image_cache_mb)
 
     def _location(self, episode: int) -> tuple[int, dict[str, Any]]:
         if not 0 <= episode < len(self._locations):

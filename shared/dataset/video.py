@@ -102,6 +102,24 @@ def decode_video(path: Path) -> np.ndarray:
     return np.stack(frames)
 
 
+def decode_frame(path: Path, index: int, fps: int) -> np.ndarray:
+    """Frame ``index`` (at ``index / fps`` s) of ``path`` as uint8 [H, W, 3], by seeking to the keyframe
+    before it (at most a GOP, i.e. ``fps`` frames, is decoded: ~2 ms at 96×96)."""
+    target = index / fps
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            container.seek(int(target / stream.time_base), stream=stream, backward=True, any_frame=False)
+            for frame in container.decode(stream):
+                if frame.time is not None and frame.time >= target - 0.5 / fps:
+                    if frame.time > target + 0.5 / fps:
+                        break
+                    return frame.to_ndarray(format="rgb24")
+    except (OSError, av.error.FFmpegError) as exc:
+        raise DatasetError(f"{path}: cannot decode video ({exc})") from None
+    raise DatasetError(f"{path}: no frame at {target:.3f}s (frame {index})")
+
+
 def probe_video(path: Path) -> dict[str, Any]:
     """Frame timestamps (s, sorted), width and height of ``path``, read from packets without decoding."""
     try:

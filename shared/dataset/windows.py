@@ -20,7 +20,6 @@ segment ends, so nothing outside an accepted repair is imitated.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -28,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shared.dataset.layout import DatasetError
+from shared.dataset.video import decode_frame
 
 if TYPE_CHECKING:
     from shared.dataset.reader import DatasetReader
@@ -77,15 +77,17 @@ def _segment_ends(segment: np.ndarray, accepted: np.ndarray) -> np.ndarray:
 class WindowDataset:
     """Indexable, sized collection of training windows (a map-style dataset; wrap it for torch).
 
-    Per-frame columns of the selected episodes are loaded up front (small); cameras are decoded per
-    episode on first use and kept in an LRU cache of ``cache_episodes`` episodes.
+    Per-frame columns of the selected episodes are loaded up front (small). Cameras: when all selected
+    episodes' decoded frames fit in ``image_cache_mb``, each episode is decoded whole on first use and
+    kept (every frame is decoded once per process); otherwise each window seeks and decodes just its
+    frame (~2 ms per camera at 96×96), so random access never thrashes a cache.
     ``sample_weights`` (float64, sums to 1) gives every source dataset a share proportional to its merge
     weight, uniform within a source -- feed it to a weighted sampler.
     """
 
     OBS_EXTRAS = ("stage", "value")
 
-    def __init__(self, reader: DatasetReader, horizon: int, filters: WindowFilters, cache_episodes: int = 8):
+    def __init__(self, reader: DatasetReader, horizon: int, filters: WindowFilters, image_cache_mb: float = 1024):
         if horizon < 1:
             raise DatasetError(f"horizon must be >= 1, got {horizon}")
         self.reader, self.horizon, self.filters = reader, int(horizon), filters
@@ -115,8 +117,10 @@ class WindowDataset:
         self._episode = np.concatenate(positions) if positions else np.zeros(0, np.int64)
         self._start = np.concatenate(starts) if starts else np.zeros(0, np.int64)
         self._end = np.concatenate(ends) if ends else np.zeros(0, np.int64)
-        self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
-        self._cache_episodes = max(1, cache_episodes)
+        self._cache: dict[int, dict[str, np.ndarray]] = {}
+        frame_bytes = sum(int(np.prod(features[k]["shape"])) for k in self.image_keys)
+        frames = sum(len(c["action"]) for c in self._columns.values())
+        self.caches_images = frame_bytes * frames <= image_cache_mb * 2**20
         self.sample_weights = self._weights()
 
     def _weights(self) -> np.ndarray:
@@ -155,7 +159,7 @@ class WindowDataset:
         episode = self.reader.episodes[pos]
         item: dict[str, Any] = {k_: cols[k_][t] for k_ in self.observation_keys if k_ not in self.image_keys}
         for key in self.image_keys:
-            item[key] = self._images(pos)[key][t]
+            item[key] = self._image(pos, key, t)
         item.update({
             "task": episode["task"],
             "action": cols["action"][np.minimum(steps, end - 1)],
@@ -168,12 +172,9 @@ class WindowDataset:
         })
         return item
 
-    def _images(self, pos: int) -> dict[str, np.ndarray]:
-        if pos in self._cache:
-            self._cache.move_to_end(pos)
-            return self._cache[pos]
-        decoded = {key: self.reader.load_video(pos, key) for key in self.image_keys}
-        self._cache[pos] = decoded
-        while len(self._cache) > self._cache_episodes:
-            self._cache.popitem(last=False)
-        return decoded
+    def _image(self, pos: int, key: str, t: int) -> np.ndarray:
+        if not self.caches_images:
+            return decode_frame(self.reader.video_path(pos, key), t, self.reader.fps)
+        if pos not in self._cache:
+            self._cache[pos] = {k: self.reader.load_video(pos, k) for k in self.image_keys}
+        return self._cache[pos][key][t]

@@ -118,3 +118,12 @@ def test_merge_rejects_different_features(tmp_path, two_datasets):
         DatasetReader.merge([d0, other])
     with pytest.raises(DatasetError, match="weights"):
         DatasetReader.merge([d0, d0], weights=[1.0])
+
+
+def test_seek_decoding_matches_cached_decoding(two_datasets):
+    d0, _ = two_datasets
+    reader = DatasetReader(d0)
+    cached, seeking = reader.windows(horizon=2), reader.windows(horizon=2, image_cache_mb=0)
+    assert cached.caches_images and not seeking.caches_images
+    for k in (17, 0, 11, 5, 12):  # out of order: random access
+        np.testing.assert_array_equal(seeking[k]["observation.images.front"], cached[k]["observation.images.front"])
