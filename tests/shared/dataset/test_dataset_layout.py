@@ -122,3 +122,15 @@ def test_cli_info_and_validate(dataset, capsys):
     err = capsys.readouterr().err
     assert "file-000.parquet" in err and "INVALID" in err
     assert cli_main(["info", str(dataset / "missing")]) == 1
+
+
+def test_chunk_rollover(tmp_path):
+    root = tmp_path / "ds"
+    with new_dataset(root, chunks_size=2) as w:
+        for seed in range(3):
+            write_episode(w, 3, seed=seed)
+    assert (root / "data/chunk-001/file-000.parquet").exists()
+    assert (root / "videos/observation.images.front/chunk-001/file-000.mp4").exists()
+    row = pq.read_table(root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()[2]
+    assert (row["data/chunk_index"], row["data/file_index"]) == (1, 0)
+    assert validate(root).ok and DatasetReader(root).load_episode(2)["episode_index"].tolist() == [2, 2, 2]
