@@ -2,7 +2,8 @@
 
 Codecs (frame ``i`` always has pts ``i`` in time base 1/fps, so video time == control tick time):
 
-* default ``h264`` -- libx264, yuv420p (yuv444p for odd sizes), crf 18, preset veryfast, GOP = fps.
+* default ``h264`` -- libx264, yuv420p (yuv444p for odd sizes), crf 18, preset veryfast, GOP = fps,
+  one encoder thread per camera.
   Near-lossless for rendered images (mean abs error ~1-2 grey levels on smooth content).
 * ``lossless=True`` -- libx264rgb, rgb24, qp 0: bit-exact RGB round trip, still an .mp4 that
   FFmpeg-based readers (PyAV, torchcodec) decode. Plain libx264 with qp 0 is *not* exact for RGB
@@ -24,10 +25,12 @@ from shared.dataset.layout import DatasetError
 
 CODECS = {
     # name in info.json -> (encoder, pix_fmt, options)
-    "h264": ("libx264", "yuv420p", {"crf": "18", "preset": "veryfast"}),
+    # threads 1: at 96x96 x264's frame threads cost more than they give (+20% fps measured) and the
+    # recorder must leave cores to the control loop
+    "h264": ("libx264", "yuv420p", {"crf": "18", "preset": "veryfast", "threads": "1"}),
     "av1": ("libsvtav1", "yuv420p", {"crf": "30", "preset": "10"}),
 }
-LOSSLESS = ("libx264rgb", "rgb24", {"qp": "0", "preset": "veryfast"})
+LOSSLESS = ("libx264rgb", "rgb24", {"qp": "0", "preset": "veryfast", "threads": "1"})
 
 
 def encoder_settings(codec: str, lossless: bool, width: int, height: int) -> tuple[str, str, dict[str, str]]:
