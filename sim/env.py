@@ -72,7 +72,7 @@ class Env(gymnasium.Env):
         self.task = make_task(task) if isinstance(task, str) else task
         assets, bodies = self.task.mjcf()
         substeps = max(1, round(1.0 / (control_hz * PHYSICS_TIMESTEP)))
-        self.physics = Physics(build_scene_xml(self.task.name, bodies, assets), substeps)
+        self.physics = Physics(build_scene_xml(self.task.name, bodies, assets, self.task.extra_mjcf()), substeps)
         self.task.bind(self.physics)
         self.control_dt = self.physics.control_dt
         self.time_limit_s = float(time_limit_s if time_limit_s is not None else self.task.time_limit_s)

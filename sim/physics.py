@@ -17,6 +17,7 @@ from sim.spec import MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED, MAX_WIDTH
 # The mocap target moves in up to this many straight segments per control period: smooth enough for
 # the weld to track, few enough Python calls that Env.step stays close to raw mj_step throughput.
 MAX_INTERPOLATION_SEGMENTS = 5
+MAX_TRACKING_LEAD = 0.02  # m the position target may run ahead of the gripper
 SNAPSHOT_VERSION = 1
 WORLD_GROUP, LEFT_PAD_GROUP, RIGHT_PAD_GROUP, GRIPPER_BODY_GROUP, FIRST_TASK_GROUP = 0, 1, 2, 3, 4
 
@@ -174,9 +175,17 @@ class Physics:
         d.ctrl[0] = d.ctrl[1] = width / 2
         self.last_width_command = float(width)
         chunk = self.substeps // self.segments
+        ee = d.xpos[self.gripper_body]  # a live view: the TCP is the gripper body's origin
         for k in range(1, self.segments + 1):
             t = k / self.segments
-            d.mocap_pos[self.mocap_id] = p0 + t * delta
+            target = p0 + t * delta
+            # Bounded tracking error, as in a compliant arm controller: a blocked gripper pushes with
+            # bounded force instead of winding the weld up until it tunnels through the obstacle.
+            lead = target - ee
+            lead_norm = float(np.sqrt(lead @ lead))
+            if lead_norm > MAX_TRACKING_LEAD:
+                target = ee + lead * (MAX_TRACKING_LEAD / lead_norm)
+            d.mocap_pos[self.mocap_id] = target
             if rotating:
                 d.mocap_quat[self.mocap_id] = geometry.slerp(q0, quat, t * rot_fraction)
             mujoco.mj_step(m, d, nstep=chunk)

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from sim.tasks.base import Task
+from sim.tasks.drawer import Drawer
 from sim.tasks.stack3 import Stack3
 
-TASKS: dict[str, type[Task]] = {"stack3": Stack3}
+TASKS: dict[str, type[Task]] = {"stack3": Stack3, "drawer": Drawer}
 
 
 def make_task(name: str) -> Task:

@@ -23,6 +23,10 @@ GRIP_FORCE = 12.0  # N, squeeze force limit of each finger: a heavy or off-centr
 FINGER_KP = 600.0  # N/m, position gain of the finger actuators
 FINGER_DAMPING = 60.0  # Ns/m: fingers close at ~0.2 m/s, like a real parallel gripper
 PAD_FRICTION = "1.0 0.02 0.0005"  # sliding, torsional, rolling
+# Pads are stiffer than the weld that drives the gripper, so pushing on a blocked object cannot
+# squeeze a pad through it (the pads' priority makes these the contact's parameters).
+PAD_SOLREF = "0.004 1"
+PAD_SOLIMP = "0.95 0.99 0.001"
 FRONT_CAMERA_POS = np.array([0.78, 0.0, 0.62])
 FRONT_CAMERA_TARGET = np.array([0.0, 0.0, 0.02])
 FRONT_CAMERA_FOVY = 45.0
@@ -41,7 +45,8 @@ def _finger_xml(side: str, sign: int) -> str:
         <geom name="{side}_link" type="box" pos="{sign * (px + 0.002)} 0 0.045" size="0.004 0.009 0.025"
               material="gripper_light"/>
         <geom name="{side}_pad" type="box" pos="{sign * px} 0 0" size="{px} {py} {pz}"
-              material="pad" friction="{PAD_FRICTION}" condim="4" priority="1"/>
+              material="pad" friction="{PAD_FRICTION}" condim="4" priority="1"
+              solref="{PAD_SOLREF}" solimp="{PAD_SOLIMP}"/>
       </body>"""
 
 
@@ -67,7 +72,7 @@ _ACTUATOR_XML = f"""
     <exclude body1="left_finger" body2="right_finger"/>
   </contact>
   <equality>
-    <weld name="ee_weld" body1="ee_target" body2="gripper" solref="0.02 1" solimp="0.95 0.99 0.001"/>
+    <weld name="ee_weld" body1="ee_target" body2="gripper" solref="0.02 1" solimp="0.9 0.95 0.001"/>
   </equality>
   <actuator>
     <position name="left_finger" joint="left_finger" kp="{FINGER_KP}" ctrlrange="0 {FINGER_TRAVEL}"
@@ -78,8 +83,11 @@ _ACTUATOR_XML = f"""
 """
 
 
-def build_scene_xml(task_name: str, objects_xml: str, assets_xml: str = "", offscreen: tuple[int, int] = (640, 480)) -> str:
-    """Complete MJCF for one task: the common scene plus the task's objects (children of worldbody)."""
+def build_scene_xml(
+    task_name: str, objects_xml: str, assets_xml: str = "", extra_xml: str = "", offscreen: tuple[int, int] = (640, 480)
+) -> str:
+    """Complete MJCF for one task: the common scene plus the task's objects (children of worldbody)
+    and any extra top-level sections."""
     front_xyaxes = look_at_xyaxes(FRONT_CAMERA_POS, FRONT_CAMERA_TARGET)
     cam = " ".join(f"{v:.4f}" for v in FRONT_CAMERA_POS)
     return f"""
@@ -111,5 +119,6 @@ def build_scene_xml(task_name: str, objects_xml: str, assets_xml: str = "", offs
     {objects_xml}
   </worldbody>
   {_ACTUATOR_XML}
+  {extra_xml}
 </mujoco>
 """

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.experts.base import Expert, Style
+from sim.experts.drawer import CloseDrawerExpert, OpenDrawerExpert
 from sim.experts.pick_place import PickExpert, PlaceExpert
 from sim.tasks.base import Task
 
@@ -12,6 +13,8 @@ from sim.tasks.base import Task
 PRIMITIVE_EXPERTS: dict[str, type[Expert]] = {
     "pick": PickExpert,
     "place": PlaceExpert,
+    "open_drawer": OpenDrawerExpert,
+    "close_drawer": CloseDrawerExpert,
 }
 
 
@@ -23,6 +26,10 @@ def make_stage_expert(task: Task, stage_index: int, rng: np.random.Generator, st
     except KeyError:
         raise ValueError(f"no expert for primitive {stage.primitive!r}; known: {sorted(PRIMITIVE_EXPERTS)}") from None
     return cls(task, stage, rng, style)
+
+
+MAX_FINISH_STEPS = 20
+REGRESSION_PATIENCE = 3
 
 
 class TaskExpert:
@@ -39,12 +46,23 @@ class TaskExpert:
         self.style = Style.sample(rng)
         self.current: Expert | None = None
         self.current_index = -1
+        self._finish_steps = 0
+        self._regressed_steps = 0
 
     def act(self) -> np.ndarray:
-        index = self._stage_index()
-        if index >= len(self.task.stages):
-            index = len(self.task.stages) - 1  # all done: the last expert keeps retreating
+        index = min(self._stage_index(), len(self.task.stages) - 1)  # all done: the last one retreats
+        # an earlier stage undone for a step or two (a jolt) is not worth abandoning the current one
+        if index < self.current_index and self._regressed_steps < REGRESSION_PATIENCE:
+            self._regressed_steps += 1
+            return self.current.act()
+        self._regressed_steps = 0
+        # a stage just achieved: its expert finishes (lets go, retreats) before the next one starts
+        finishing = index == self.current_index + 1 and self.current is not None and not self.current.done()
+        if finishing and self._finish_steps < MAX_FINISH_STEPS:
+            self._finish_steps += 1
+            return self.current.act()
         if self.current is None or index != self.current_index:
+            self._finish_steps = 0
             self.current = make_stage_expert(self.task, index, self.rng, self.style)
             self.current_index = index
         return self.current.act()

@@ -12,8 +12,10 @@ what a failing policy leaves behind:
   object is held (a dropped cube or tape, a handle let go mid-pull),
 * ``abort`` -- the stage's expert stops part-way (a half-open drawer, a cube held in mid-air).
 
-The fault is rerolled (up to ``MAX_ATTEMPTS``) if it happened to complete the stage, so the skill
-has something to do. All randomness comes from ``seed``.
+The fault is rerolled (up to ``MAX_ATTEMPTS``) unless it leaves ``stage_index`` as the stage to
+repair: the stage undone and every earlier stage still achieved (a fault that closes the drawer
+before ``place_tape`` makes an ``open_drawer`` start, not a ``place_tape`` one). All randomness
+comes from ``seed``.
 """
 
 from __future__ import annotations
@@ -24,10 +26,11 @@ import numpy as np
 
 from sim.experts.compose import TaskExpert, make_stage_expert
 from sim.geometry import wrap_angle
+from sim.monitor import leading_true
 from sim.spec import MAX_WIDTH
 
 FAULTS = ("displace", "offset", "early_release", "abort")
-MAX_ATTEMPTS = 4
+MAX_ATTEMPTS = 6
 MAX_FAULT_STEPS = 60
 REACH_STAGE_STEP_FACTOR = 1.0  # fraction of the episode limit the full-task expert gets to reach the stage
 
@@ -80,8 +83,8 @@ def inject_fault(env, stage_index: int, fault: str, rng: np.random.Generator) ->
 def make_stage_start(env, stage_index: int, seed: int, fault: str | None = None) -> dict[str, Any]:
     """Leave ``env`` in a perturbed/failure state from which ``stages[stage_index]`` must be redone.
 
-    Returns ``{"fault", "fault_steps", "attempts", "stage_done"}``; ``stage_done`` is True only
-    if every attempt happened to complete the stage anyway.
+    Returns ``{"fault", "fault_steps", "attempts", "stage_done", "earlier_stages_hold"}``; the last
+    attempt is kept even if unusable, which the two flags then show.
     """
     if not 0 <= stage_index < len(env.task.stages):
         raise ValueError(f"stage_index {stage_index} out of range for {env.task.name}")
@@ -95,8 +98,10 @@ def make_stage_start(env, stage_index: int, seed: int, fault: str | None = None)
     for attempt in range(1, MAX_ATTEMPTS + 1):
         chosen = fault or str(rng.choice(FAULTS))  # a free choice is rerolled with the fault
         steps = inject_fault(env, stage_index, chosen, rng)
-        if not env.monitor.predicates[stage_index] or attempt == MAX_ATTEMPTS:
+        # usable: this stage needs redoing and the earlier ones still hold (else it is another stage's repair)
+        if env.monitor.stage_index == stage_index or attempt == MAX_ATTEMPTS:
             break
         env.restore(start)
     done = bool(env.monitor.predicates[stage_index])
-    return {"fault": chosen, "fault_steps": steps, "attempts": attempt, "stage_done": done}
+    return {"fault": chosen, "fault_steps": steps, "attempts": attempt, "stage_done": done,
+            "earlier_stages_hold": leading_true(env.monitor.predicates) >= stage_index}

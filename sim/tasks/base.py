@@ -28,6 +28,7 @@ STALL_MOTION_M = 0.01
 MISSED_GRASP_WIDTH = 0.008  # fingers this close have nothing between them
 MISSED_GRASP_REACH = 0.04  # ...while the TCP was this close to a graspable object
 REOPEN_WIDTH = 0.03
+LIFT_CLEARANCE = 0.03  # "picked" = grasped with the object's bottom this far above the table
 MIN_GRASP_HEIGHT = 0.021  # TCP height where the pad tips just clear the table
 
 
@@ -66,6 +67,10 @@ class Task(ABC):
     def mjcf(self) -> tuple[str, str]:
         """(asset xml, worldbody xml) of the task's objects."""
 
+    def extra_mjcf(self) -> str:
+        """Top-level MJCF sections (e.g. ``<contact>`` exclusions) appended to the scene."""
+        return ""
+
     @abstractmethod
     def contact_groups(self, physics: Physics) -> dict[str, frozenset[int]]:
         """Named geom sets; names in ``graspable`` must be among them."""
@@ -94,6 +99,11 @@ class Task(ABC):
 
     def success(self, predicates: list[bool]) -> bool:
         return all(predicates)
+
+    def picked(self, name: str) -> bool:
+        """Grasped, with the object's bottom ``LIFT_CLEARANCE`` above the table."""
+        lifted = self.object_position(name)[2] - self.object_half_height(name) > LIFT_CLEARANCE
+        return bool(lifted and self.physics.is_grasped(self.group[name]))
 
     def stage_done(self, stage: Stage) -> bool:
         return self.stage_predicates()[self.stages.index(stage)]

@@ -18,7 +18,6 @@ SPAWN_HALF = 0.15  # cubes spawn in a 30 x 30 cm square at the table centre
 MIN_CUBE_SEPARATION = 0.09
 GRIPPER_SPAWN = ((-0.05, -0.05, 0.17), (0.05, 0.05, 0.24))
 GRIPPER_SPAWN_YAW = 0.4
-LIFT_CLEARANCE = 0.03  # "picked" = grasped with the cube's bottom this far above the table
 ON_TOP_Z_TOL = (-0.006, 0.012)  # allowed deviation of the centre-to-centre height from 2 * CUBE_HALF
 ON_TOP_XY_TOL = CUBE_HALF
 TRAVEL_HEIGHT = 0.18  # TCP height that carries a cube over a two-cube tower  # centre of the upper cube must be over the lower cube's footprint
@@ -78,12 +77,6 @@ class Stack3(Task):
         ).astype(np.float32)
 
     # ------------------------------------------------------------ predicates
-    def picked(self, cube: str) -> bool:
-        return bool(
-            self.physics.is_grasped(self.group[cube])
-            and self.object_position(cube)[2] > CUBE_HALF + LIFT_CLEARANCE
-        )
-
     def on_top(self, upper: str, lower: str) -> bool:
         """MimicGen-style: above (height and footprint), in contact, and not grasped."""
         p = self.physics

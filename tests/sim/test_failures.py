@@ -63,8 +63,9 @@ def test_tower_pushed_over_is_knocked_over(env):
 
 
 def test_closing_next_to_a_cube_is_a_missed_grasp(env):
-    red = env.task.object_position("red").copy()
-    beside = red + np.array([0.0, 1.5 * H, 0.0])  # jaws close along x, just in front of the cube
+    red = np.array([-0.15, 0.15, H])  # clear of the other cubes of seed 0
+    env.physics.set_free_body_pose("red", red, np.array([1.0, 0, 0, 0]))
+    beside = red + np.array([0.0, H + 0.013, 0.0])  # jaws close along x, the pads just miss the cube
     env.physics.set_gripper_pose(beside + np.array([0, 0, 0.05]), yaw_quat(0.0), 0.08)
     env.physics.forward()
     for _ in range(4):
