@@ -34,6 +34,7 @@ from shared.service import Service
 
 log = logging.getLogger("skillshot.recorder")
 POLL_S = 0.05
+EVENT_QUEUE_CAPACITY = 65536
 
 
 class Recorder:
@@ -128,14 +129,17 @@ class RecorderService(Service):
         cfg, bus = self.config, self.bus
         self.recorder = Recorder(Path(cfg.root) / cfg.run_id, cfg.fps, cfg.end_timeout_s, cfg.lossless,
                                  cfg.rerun, cfg.rerun_url)
+        # Frames may be lost under overload (loudly); events never are: they are few, and an episode
+        # whose end event is lost could never be committed. The assembler does not depend on
+        # the order between the two queues.
         self.inbox: queue.Queue[Message] = queue.Queue(maxsize=cfg.queue_capacity)
+        self.event_inbox: queue.Queue[EpisodeEvent] = queue.Queue(maxsize=EVENT_QUEUE_CAPACITY)
         self.received = 0
         self.dropped: dict[str, int] = {}
-        self._idle = threading.Event()
         self._stop = threading.Event()
         self._lock = threading.Lock()
         bus.on_message(bus.keys.all_frames(), Frame, self._enqueue)
-        bus.on_message(bus.keys.all_events(), EpisodeEvent, self._enqueue)
+        bus.on_message(bus.keys.all_events(), EpisodeEvent, self._enqueue_event)
         key = lambda op: bus.keys.service_op(self.role, cfg.instance, op)  # noqa: E731
         bus.serve(key("list"), lambda _c: Reply(data=self._locked(self.recorder.listing)), Command, self.role)
         bus.serve(key("stats"), lambda _c: Reply(data=self.stats()), Command, self.role)
@@ -157,13 +161,30 @@ class RecorderService(Service):
                 log.error("RECORDER CANNOT KEEP UP: queue of %d full, %d message(s) of robot %s lost so far",
                           self.config.queue_capacity, self.dropped[robot], robot)
 
+    def _enqueue_event(self, event: EpisodeEvent) -> None:
+        try:
+            self.event_inbox.put_nowait(event)
+        except queue.Full:
+            log.error("RECORDER CANNOT KEEP UP: %d events queued; event %s of robot %s lost",
+                      EVENT_QUEUE_CAPACITY, event.kind, event.robot_id)
+
+    def _next_message(self) -> Message | None:
+        try:
+            return self.event_inbox.get_nowait()
+        except queue.Empty:
+            pass
+        try:
+            return self.inbox.get(timeout=POLL_S)
+        except queue.Empty:
+            return None
+
+    def _pending(self) -> bool:
+        return not (self.inbox.empty() and self.event_inbox.empty())
+
     def _run(self) -> None:
         reported: dict[str, int] = {}
         while not self._stop.is_set():
-            try:
-                message = self.inbox.get(timeout=POLL_S)
-            except queue.Empty:
-                message = None
+            message = self._next_message()
             with self._lock:
                 for robot, count in list(self.dropped.items()):
                     if count > reported.get(robot, 0):
@@ -175,10 +196,6 @@ class RecorderService(Service):
                     self.recorder.tick()
                 except Exception:  # one bad episode must not stop recording the others
                     log.exception("recording failed for %r", message)
-            if self.inbox.empty() and not self.recorder.busy():
-                self._idle.set()
-            else:
-                self._idle.clear()
 
     def _locked(self, fn):
         with self._lock:
@@ -188,7 +205,7 @@ class RecorderService(Service):
         timeout = float(command.args.get("timeout_s", 10.0))
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if self.inbox.empty() and self._locked(lambda: not self.recorder.busy()):
+            if not self._pending() and self._locked(lambda: not self.recorder.busy()):
                 return Reply(data={"flushed": True, **self._locked(self.recorder.listing)})
             time.sleep(POLL_S)
         return Reply(data={"flushed": False, "queued": self.inbox.qsize()})

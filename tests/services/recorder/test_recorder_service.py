@@ -6,7 +6,7 @@ import numpy as np
 
 from shared.bus import Bus, BusConfig
 from shared.dataset import DatasetReader, validate
-from shared.messages import Command, EpisodeEvent, Reply
+from shared.messages import Command, EpisodeEvent, Frame, Observation, Reply
 from shared.robot import RemoteRobot
 from sim.env import Env
 from sim.experts.rollout import run_task_demo
@@ -72,3 +72,37 @@ def expert_actions(seed, limit):
     actions = []
     run_task_demo(env, seed, on_frame=lambda obs, action, stage: actions.append(action))
     return np.asarray(actions[:limit], np.float32)
+
+
+def test_overflow_is_loud_and_marks_the_episode_incomplete(processes, run_id, port, tmp_path):
+    router = f"tcp/127.0.0.1:{port}"
+    common = ["--run-id", run_id, "--connect", router, "--listen", "tcp/127.0.0.1:0"]
+    procs = [processes.start("-m", "services.router", "--run-id", run_id, "--listen", router),
+             processes.start("-m", "services.recorder", *common, "--root", str(tmp_path),
+                             "--queue-capacity", "16", "--end-timeout-s", "1")]
+    for proc in procs:
+        processes.wait_for_line(proc, "live on run", timeout=60)
+    n = 1500
+    rng = np.random.default_rng(0)
+    cameras = {c: rng.integers(0, 255, (96, 96, 3), dtype=np.uint8) for c in ("front", "wrist")}
+    with Bus(BusConfig(mode="client", connect=(router,)), run_id) as bus:
+        events = bus.publisher(bus.keys.events("r0"), lossless=True)
+        frames = bus.publisher(bus.keys.frames("r0"), lossless=True, express=False)
+        time.sleep(0.5)
+        events.put(EpisodeEvent(robot_id="r0", episode=0, step=0, kind="episode_start",
+                                data={"task": "stack", "kind": "eval"}))
+        for step in range(n):  # a burst far faster than video encoding, into a queue of 16
+            obs = Observation(robot_id="r0", step=step, time=step / 10, episode=0, cameras=cameras,
+                              state={"proprio": np.zeros(9, np.float32), "objects": np.zeros(21, np.float32)})
+            frames.put(Frame(observation=obs, action=np.zeros(7, np.float32), source="policy"))
+        events.put(EpisodeEvent(robot_id="r0", episode=0, step=n, kind="episode_end",
+                                data={"frames": n, "outcome": {"success": False}}))
+        flush = bus.client(bus.keys.service_op("recorder", "0", "flush"), Reply, "recorder", timeout=30)
+        assert flush.call(Command(name="flush", args={"timeout_s": 25})).data["flushed"]
+        stats = bus.client(bus.keys.service_op("recorder", "0", "stats"), Reply, "recorder").call(
+            Command(name="stats")).data
+    assert stats["dropped"]["r0"] > 0
+    processes.wait_for_line(procs[1], "RECORDER CANNOT KEEP UP", timeout=5)
+    episode = DatasetReader(tmp_path / run_id / "default" / "r0").episodes[0]
+    assert episode["meta"]["incomplete"] is True
+    assert episode["meta"]["missing_frames"] == n - episode["length"] > 0
