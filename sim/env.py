@@ -13,6 +13,8 @@ Contracts:
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import gymnasium
@@ -80,6 +82,7 @@ class Env(gymnasium.Env):
         self.cameras = tuple(cameras)
         self.resolution = _resolution(resolution)
         self._renderer = CameraRenderer(self.physics, self.resolution) if self.cameras else None
+        self._cameras_on = True
         self.monitor = EpisodeMonitor(len(self.task.stages))
         self.step_count = 0
         self.episode_seed: int | None = None
@@ -140,8 +143,18 @@ class Env(gymnasium.Env):
         return np.concatenate([p.ee_pos(), p.ee_rotvec(), [p.width(), float(left), float(right)]]).astype(np.float32)
 
     def observation(self) -> dict[str, Any]:
-        cams = {c: self._renderer.render(c) for c in self.cameras} if self._renderer else {}
+        render = self._renderer is not None and self._cameras_on
+        cams = {c: self._renderer.render(c) for c in self.cameras} if render else {}
         return {"cameras": cams, "state": {"proprio": self.proprio(), "objects": self.task.objects_state()}}
+
+    @contextmanager
+    def cameras_off(self) -> Iterator[None]:
+        """Skip rendering inside the block (fast-forwarding to a start state nobody records)."""
+        previous, self._cameras_on = self._cameras_on, False
+        try:
+            yield
+        finally:
+            self._cameras_on = previous
 
     def hold_action(self) -> np.ndarray:
         """The action that keeps the gripper where it is commanded now (safe "do nothing")."""

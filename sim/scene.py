@@ -32,6 +32,9 @@ FRONT_CAMERA_TARGET = np.array([0.0, 0.0, 0.02])
 FRONT_CAMERA_FOVY = 45.0
 WRIST_CAMERA_FOVY = 75.0
 GRIPPER_HOME = (0.0, 0.0, 0.25)
+# Software (llvmpipe/EGL) rendering cost is dominated by the shadow map: 512 keeps ~150 frames/s per
+# 96 x 96 camera on 2 cores (2048 gives ~40) and still casts the contact shadows that show heights.
+SHADOW_MAP_SIZE = 512
 
 
 def _finger_xml(side: str, sign: int) -> str:
@@ -84,7 +87,8 @@ _ACTUATOR_XML = f"""
 
 
 def build_scene_xml(
-    task_name: str, objects_xml: str, assets_xml: str = "", extra_xml: str = "", offscreen: tuple[int, int] = (640, 480)
+    task_name: str, objects_xml: str, assets_xml: str = "", extra_xml: str = "", offscreen: tuple[int, int] = (640, 480),
+    shadow_size: int = SHADOW_MAP_SIZE,
 ) -> str:
     """Complete MJCF for one task: the common scene plus the task's objects (children of worldbody)
     and any extra top-level sections."""
@@ -93,10 +97,11 @@ def build_scene_xml(
     return f"""
 <mujoco model="skillshot_{task_name}">
   <compiler angle="radian" autolimits="true"/>
+  <statistic center="0 0 0.1" extent="0.8"/>
   <option timestep="{PHYSICS_TIMESTEP}" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <visual>
     <global offwidth="{offscreen[0]}" offheight="{offscreen[1]}"/>
-    <quality shadowsize="2048"/>
+    <quality shadowsize="{shadow_size}"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
   </visual>
   <asset>
@@ -110,7 +115,7 @@ def build_scene_xml(
     {assets_xml}
   </asset>
   <worldbody>
-    <light name="key" pos="0.3 -0.3 1.5" dir="-0.2 0.2 -1" diffuse="0.6 0.6 0.6" castshadow="true"/>
+    <light name="key" pos="0.1 -0.1 1.5" dir="-0.05 0.05 -1" diffuse="0.6 0.6 0.6" directional="true" castshadow="true"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 0.1" material="floor" contype="0" conaffinity="0"/>
     <geom name="table" type="box" pos="0 0 -0.02" size="{TABLE_HALF} {TABLE_HALF} 0.02" material="table"/>
     <geom name="table_leg" type="box" pos="0 0 -0.4" size="0.05 0.05 0.36" material="gripper_dark" contype="0" conaffinity="0"/>

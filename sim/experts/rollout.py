@@ -51,7 +51,8 @@ def run_skill_demo(
 
     ``success`` in the outcome is the stage's own predicate at the end (the primitive's success).
     """
-    start = make_stage_start(env, stage_index, seed, fault)
+    with env.cameras_off():
+        start = make_stage_start(env, stage_index, seed, fault)
     start_step = env.step_count
     expert = make_stage_expert(env.task, stage_index, np.random.default_rng([seed, stage_index, 0x5C1]))
     obs = env.observation()

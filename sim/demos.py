@@ -1,0 +1,127 @@
+"""``skillshot demos``: generate scripted-expert task or skill demonstrations into a dataset.
+
+    skillshot demos --task stack3 --n 50 --out data/stack3_demos --seed 0
+    skillshot demos --task drawer --n 30 --kind skill --stage close_drawer --out data/drawer_skills
+
+Episode ``i`` uses seed ``S + i``, so a run is reproducible and two runs with disjoint seed ranges
+never share a scene. Task demos are recorded from ``env.reset(seed)`` (kind "demo"); skill demos
+start from a perturbed/failure state (``sim.experts.perturb``) and are recorded under the stage's
+description as their task string (kind "skill-demo"). Without ``--stage``, skill demos cycle
+through the task's stages. Unsuccessful demonstrations are discarded unless ``--keep-failures``.
+
+Episodes go to the LeRobot-v3 dataset writer (``shared.dataset``) through ``open_sink``, the one
+place that knows the storage format.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from sim.env import Env
+from sim.experts.perturb import FAULTS
+from sim.experts.rollout import run_skill_demo, run_task_demo
+from sim.features import build_features, frame_from
+from sim.registry import TASKS
+from sim.spec import CAMERA_NAMES, DEFAULT_CONTROL_HZ, DEFAULT_RESOLUTION
+
+ROBOT_TYPE = "floating_gripper"
+CONTROL_SOURCE = "expert"
+
+
+def open_sink(out: Path, fps: int, features: dict[str, dict[str, Any]]):
+    """A dataset writer at ``out``: created if absent, appended to if it already holds a dataset."""
+    from shared.dataset import DatasetWriter
+
+    if (out / "meta" / "info.json").exists():
+        writer = DatasetWriter.open(out)
+        if {k: v["shape"] for k, v in features.items()} != {k: writer.features[k]["shape"] for k in features}:
+            writer.close()
+            raise SystemExit(f"demos: {out} holds a dataset with other features; use a new --out")
+        return writer
+    return DatasetWriter.create(out, fps=fps, features=features, robot_type=ROBOT_TYPE)
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="skillshot demos", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", required=True, choices=sorted(TASKS))
+    parser.add_argument("--n", type=int, default=10, help="number of episodes to attempt")
+    parser.add_argument("--kind", choices=("task", "skill"), default="task")
+    parser.add_argument("--stage", help="stage name for --kind skill (default: cycle through all stages)")
+    parser.add_argument("--fault", choices=FAULTS, help="skill demos: the start-state fault (default: random)")
+    parser.add_argument("--out", required=True, type=Path)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    parser.add_argument("--cameras", default=",".join(CAMERA_NAMES), help="comma list, or 'none'")
+    parser.add_argument("--resolution", type=int, default=DEFAULT_RESOLUTION, help="square image size")
+    parser.add_argument("--control-hz", type=int, default=int(DEFAULT_CONTROL_HZ))
+    parser.add_argument("--keep-failures", action="store_true", help="also keep unsuccessful demos")
+    args = parser.parse_args(argv)
+    if args.n < 1:
+        parser.error("--n must be >= 1")
+    if args.stage and args.kind != "skill":
+        parser.error("--stage needs --kind skill")
+    stages = [s.name for s in TASKS[args.task].stages]
+    if args.stage and args.stage not in stages:
+        parser.error(f"--stage must be one of {stages}")
+    args.cameras = tuple(c for c in args.cameras.split(",") if c and c != "none")
+    unknown = set(args.cameras) - set(CAMERA_NAMES)
+    if unknown:
+        parser.error(f"unknown cameras {sorted(unknown)}; available: {list(CAMERA_NAMES)}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parse(list(sys.argv[1:] if argv is None else argv))
+    env = Env(args.task, control_hz=args.control_hz, cameras=args.cameras, resolution=args.resolution)
+    stages = [s.name for s in env.task.stages]
+    sink = open_sink(args.out, args.control_hz, build_features(env.task, env.cameras, env.resolution))
+    started = time.perf_counter()
+    kept = failed = frames = 0
+    bar = tqdm(range(args.n), desc=f"{args.task} {args.kind} demos", unit="ep")
+    try:
+        for i in bar:
+            seed = args.seed + i
+            stage = stages.index(args.stage) if args.stage else i % len(stages)
+            recorded: list[dict[str, Any]] = []
+
+            def record(obs, action, stage_index, _recorded=recorded):
+                _recorded.append(frame_from(obs, action, stage_index, CONTROL_SOURCE))
+
+            if args.kind == "task":
+                outcome = run_task_demo(env, seed, on_frame=record)
+                task_text, kind = env.task.instruction, "demo"
+            else:
+                outcome = run_skill_demo(env, stage, seed, fault=args.fault, on_frame=record)
+                task_text, kind = env.task.stages[stage].description, "skill-demo"
+            if not recorded or not (outcome["success"] or args.keep_failures):
+                failed += int(not outcome["success"])
+                continue
+            meta = {"seed": seed, "task_name": args.task, "instruction": env.task.instruction,
+                    "stage": outcome.get("stage"), "fault": outcome.get("fault"), "control_hz": args.control_hz,
+                    "cameras": list(env.cameras), "resolution": list(env.resolution), "generator": "sim.demos"}
+            sink.begin_episode(task=task_text, kind=kind, meta=meta)
+            for frame in recorded:
+                sink.add_frame(frame)
+            sink.commit_episode(outcome={"success": outcome["success"], "progress": outcome["progress"],
+                                         "failure_events": outcome["failure_events"]})
+            kept += 1
+            failed += int(not outcome["success"])
+            frames += len(recorded)
+            bar.set_postfix(kept=kept, failed=failed)
+    finally:
+        sink.close()
+        env.close()
+    elapsed = time.perf_counter() - started
+    print(f"demos: task={args.task} kind={args.kind} attempted={args.n} succeeded={args.n - failed} "
+          f"({100.0 * (args.n - failed) / args.n:.1f}%) kept={kept} frames={frames} "
+          f"time={elapsed:.1f}s out={args.out}")
+    return 0 if kept else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
