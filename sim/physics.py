@@ -48,6 +48,8 @@ class Physics:
         )
         self.table_geom = m.geom("table").id
         self.last_width_command = MAX_WIDTH
+        # when a list, apply_control appends (mocap_pos, mocap_quat, ctrl, nstep) per segment (benchmarks)
+        self.segment_log: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] | None = None
         self.register_groups({})
 
     def _is_gripper_body(self, body: int) -> bool:
@@ -188,6 +190,8 @@ class Physics:
             d.mocap_pos[self.mocap_id] = target
             if rotating:
                 d.mocap_quat[self.mocap_id] = geometry.slerp(q0, quat, t * rot_fraction)
+            if self.segment_log is not None:
+                self.segment_log.append((target.copy(), d.mocap_quat[self.mocap_id].copy(), d.ctrl.copy(), chunk))
             mujoco.mj_step(m, d, nstep=chunk)
         self._contacts_valid = False
 

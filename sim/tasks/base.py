@@ -209,5 +209,6 @@ class Task(ABC):
 
     def tilt(self, name: str) -> float:
         """Angle (rad) between the object's local z axis and world z."""
-        up = geometry.quat_to_mat(self.object_quat(name))[:, 2]
-        return float(np.arccos(np.clip(up[2], -1.0, 1.0)))
+        _, x, y, _ = self.object_quat(name)
+        up_z = 1.0 - 2.0 * (x * x + y * y)  # world-z component of the body's z axis
+        return float(np.arccos(min(1.0, max(-1.0, up_z))))
