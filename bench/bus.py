@@ -170,10 +170,13 @@ def run(blocks: int, calls: int, stream_seconds: float) -> None:
         request = make_request()
         with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{zport}",), listen=("tcp/127.0.0.1:0",)), RUN_ID) as bus, \
                 connect(f"ws://127.0.0.1:{wport}", compression=None, max_size=None) as ws:
-            client = bus.client(bus.keys.policy("bench"), ActionChunk, "policy", timeout=5.0)
-            client.wait_available(5.0)
+            query = bus.client(bus.keys.policy("bench"), ActionChunk, "policy", timeout=5.0)
+            stream = bus.client(bus.keys.policy("bench"), ActionChunk, "policy", timeout=5.0, transport="stream")
+            query.wait_available(5.0)
+            stream.wait_available(5.0)
             variants = {
-                "zenoh (bus.client / bus.serve)": lambda: client.call(request),
+                "zenoh stream (pub/sub + correlation id, express)": lambda: stream.call(request),
+                "zenoh query (querier / queryable)": lambda: query.call(request),
                 "websocket + msgpack (openpi-style)": lambda: (ws.send(encode(request)), decode(ws.recv())),
                 "in-process (encode/decode, no transport)": lambda: decode(
                     encode(policy_handler(decode(encode(request), PolicyRequest)))),
@@ -202,7 +205,7 @@ def run(blocks: int, calls: int, stream_seconds: float) -> None:
     for name, lat in samples.items():
         p50, p99 = percentiles(lat)
         print(f"| {name} | {p50:.3f} | {p99:.3f} | {p50 / ws_p50:.2f} |")
-    z50, z99 = percentiles(samples["zenoh (bus.client / bus.serve)"])
+    z50, z99 = percentiles(samples["zenoh stream (pub/sub + correlation id, express)"])
     print("\n## Camera stream: 96x96x3 uint8 Observation messages, sender -> receiver process\n")
     print("| transport | frames/s | ratio to websocket |")
     print("|---|---:|---:|")
@@ -212,9 +215,9 @@ def run(blocks: int, calls: int, stream_seconds: float) -> None:
     print("| target | measured | met |")
     print("|---|---:|:-:|")
     for name, value, ok in (
-        ("zenoh p50 <= 0.35 ms", f"{z50:.3f} ms", z50 <= 0.35),
-        ("zenoh p99 <= 1.5 ms", f"{z99:.3f} ms", z99 <= 1.5),
-        ("zenoh p50 / websocket p50 <= 1.0", f"{z50 / ws_p50:.2f}", z50 <= ws_p50),
+        ("zenoh stream p50 <= 0.35 ms", f"{z50:.3f} ms", z50 <= 0.35),
+        ("zenoh stream p99 <= 1.5 ms", f"{z99:.3f} ms", z99 <= 1.5),
+        ("zenoh stream p50 / websocket p50 <= 1.0", f"{z50 / ws_p50:.2f}", z50 <= ws_p50),
         ("stream zenoh / websocket >= 2", f"{zfps / wfps:.2f}", zfps >= 2 * wfps),
     ):
         print(f"| {name} | {value} | {'yes' if ok else 'NO'} |")

@@ -15,7 +15,6 @@ from __future__ import annotations
 import logging
 import queue
 import threading
-import time
 from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any, TypeVar
@@ -23,15 +22,10 @@ from typing import Any, TypeVar
 import zenoh
 
 from shared.bus.config import BusConfig
-from shared.errors import (
-    RemoteError,
-    RequestTimeout,
-    ServiceUnavailable,
-    StreamOverflow,
-    WireError,
-)
+from shared.bus.rpc import TRANSPORTS, Client, serve_rpc
+from shared.errors import StreamOverflow, WireError
 from shared.keys import Keys
-from shared.messages import ErrorReply, Message, decode, encode
+from shared.messages import Message, decode, encode
 
 log = logging.getLogger("skillshot.bus")
 
@@ -46,67 +40,6 @@ def _zenoh_config(config: BusConfig) -> zenoh.Config:
     for path, value in config.to_json5_items().items():
         zconf.insert_json5(path, value)
     return zconf
-
-
-class Client:
-    """A typed request client for one key, declared once and reused (a Zenoh querier).
-
-    ``call`` raises :class:`ServiceUnavailable` when no server is at the key,
-    :class:`RequestTimeout` when one exists but does not answer in ``timeout`` seconds, and
-    :class:`RemoteError` when the server's handler failed.
-    """
-
-    def __init__(self, session: zenoh.Session, key: str, reply_type: type[R], service: str, timeout: float):
-        if timeout <= 0:
-            raise ValueError(f"timeout must be positive, got {timeout}")
-        self.key, self.reply_type, self.service, self.timeout = key, reply_type, service, timeout
-        self._querier = session.declare_querier(
-            key, target=zenoh.QueryTarget.BEST_MATCHING, timeout=timeout,
-            consolidation=zenoh.ConsolidationMode.NONE,
-        )
-
-    def call(self, request: Message) -> R:
-        payload = encode(request)
-        started = time.monotonic()
-        for reply in self._querier.get(payload=payload):
-            if reply.ok is not None:
-                message = decode(reply.ok.payload.to_bytes(), self.reply_type)
-            else:
-                message = self._error_of(reply.err.payload.to_bytes(), started)
-            if isinstance(message, ErrorReply):
-                raise RemoteError(message.service or self.service, message.kind, message.message, message.field)
-            return message
-        if time.monotonic() - started >= 0.9 * self.timeout:
-            raise RequestTimeout(self.key, self.service, self.timeout)
-        # No reply well before the timeout: nothing is serving the key, or it just died.
-        raise ServiceUnavailable(self.key, self.service)
-
-    def _error_of(self, payload: bytes, started: float) -> ErrorReply:
-        """An error reply is ours (an encoded ErrorReply) or Zenoh's own (e.g. its query timeout)."""
-        try:
-            return decode(payload, ErrorReply)
-        except WireError:
-            if time.monotonic() - started >= 0.9 * self.timeout:
-                raise RequestTimeout(self.key, self.service, self.timeout) from None
-            text = payload.decode("utf-8", errors="replace")
-            return ErrorReply(service=self.service, kind="ZenohError", message=text)
-
-    @property
-    def available(self) -> bool:
-        """Whether a server is currently declared at the key."""
-        return self._querier.matching_status.matching
-
-    def wait_available(self, timeout: float) -> bool:
-        """Poll until a server is declared at the key or ``timeout`` passes."""
-        deadline = time.monotonic() + timeout
-        while not self._querier.matching_status.matching:
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.01)
-        return True
-
-    def close(self) -> None:
-        self._querier.undeclare()
 
 
 class Subscription:
@@ -254,7 +187,7 @@ class Bus:
         service: str,
         executor: Executor | None = None,
     ) -> None:
-        """Answer requests at ``key`` with ``handler(request) -> reply``.
+        """Answer requests at ``key`` with ``handler(request) -> reply`` (both transports).
 
         A request that fails to decode, or a handler that raises, gets an :class:`ErrorReply`
         naming the problem; the server keeps serving. Without ``executor`` the handler runs on
@@ -262,30 +195,14 @@ class Bus:
         request is handed to it (long handlers; handlers bound to one thread). The caller
         owns the executor and shuts it down.
         """
-        def answer(query: zenoh.Query) -> None:
-            with query:
-                try:
-                    payload = query.payload
-                    if payload is None:
-                        raise WireError("request has no payload")
-                    request = decode(payload.to_bytes(), request_type)
-                    reply = handler(request)
-                    query.reply(key, encode(reply))
-                except Exception as exc:  # every failure goes back to the caller as a typed reply
-                    if not isinstance(exc, WireError):
-                        log.exception("%s handler at %s failed", service, key)
-                    error = ErrorReply(service=service, kind=type(exc).__name__, message=str(exc),
-                                       field=getattr(exc, "field", None) if isinstance(exc, WireError) else None)
-                    query.reply_err(encode(error))
+        self._closables.extend(serve_rpc(self._session, key, handler, request_type, service, executor))
 
-        if executor is not None:
-            on_query: Callable[[zenoh.Query], None] = lambda q: executor.submit(answer, q)  # noqa: E731
-        else:
-            on_query = answer
-        self._closables.append(self._session.declare_queryable(key, on_query))
-
-    def client(self, key: str, reply_type: type[R], service: str, timeout: float = DEFAULT_TIMEOUT_S) -> Client:
-        client = Client(self._session, key, reply_type, service, timeout)
+    def client(self, key: str, reply_type: type[R], service: str, timeout: float = DEFAULT_TIMEOUT_S,
+               transport: str = "query") -> Client:
+        """A typed client for ``key``; ``transport`` is "query" (default) or "stream" (see shared.bus.rpc)."""
+        if transport not in TRANSPORTS:
+            raise ValueError(f"transport {transport!r} must be one of {sorted(TRANSPORTS)}")
+        client = TRANSPORTS[transport](self._session, key, reply_type, service, timeout)
         self._closables.append(client)
         return client
 

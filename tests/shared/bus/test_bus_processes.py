@@ -40,53 +40,61 @@ def bus(peer, run_id, port):
         yield b
 
 
-def policy_client(bus, timeout=2.0):
-    client = bus.client(bus.keys.policy("stack3"), ActionChunk, "policy", timeout=timeout)
+def policy_client(bus, timeout=2.0, transport="query"):
+    client = bus.client(bus.keys.policy("stack3"), ActionChunk, "policy", timeout=timeout, transport=transport)
     assert client.wait_available(5.0)
     return client
 
 
-def test_request_reply_round_trip(bus):
+TRANSPORTS = pytest.mark.parametrize("transport", ["query", "stream"])
+
+
+@TRANSPORTS
+def test_request_reply_round_trip(bus, transport):
     noise = np.random.default_rng(0).standard_normal((16, 7)).astype(np.float32)
-    chunk = policy_client(bus).call(request(noise=noise))
+    chunk = policy_client(bus, transport=transport).call(request(noise=noise))
     np.testing.assert_array_equal(chunk.actions, noise)
     assert chunk.checkpoint == "c1"
 
 
-def test_handler_errors_come_back_typed_and_server_keeps_serving(bus):
-    client = policy_client(bus)
+@TRANSPORTS
+def test_handler_errors_come_back_typed_and_server_keeps_serving(bus, transport):
+    client = policy_client(bus, transport=transport)
     with pytest.raises(RemoteError, match="RuntimeError: kaboom") as err:
         client.call(request("boom"))
     assert err.value.kind == "RuntimeError"
-    wrong = bus.client(bus.keys.policy("stack3"), ActionChunk, "policy", timeout=2.0)
+    wrong = bus.client(bus.keys.policy("stack3"), ActionChunk, "policy", timeout=2.0, transport=transport)
     with pytest.raises(RemoteError, match="expected a policy_request") as err:
         wrong.call(Command(name="not a policy request"))
     assert err.value.kind == "WireError" and err.value.field == "type"
     assert client.call(request()).actions.shape == (16, 7)
 
 
-def test_missing_server_is_reported_fast_naming_key_and_service(bus):
-    client = bus.client(bus.keys.value("stack3"), ActionChunk, "value", timeout=5.0)
+@TRANSPORTS
+def test_missing_server_is_reported_fast_naming_key_and_service(bus, transport):
+    client = bus.client(bus.keys.value("stack3"), ActionChunk, "value", timeout=5.0, transport=transport)
     started = time.monotonic()
     with pytest.raises(ServiceUnavailable, match=r"no value service answered at 'skillshot/.*/srv/value/stack3/score'"):
         client.call(request())
     assert time.monotonic() - started < 1.0
 
 
-def test_slow_server_times_out_with_a_clear_error(bus):
-    client = policy_client(bus, timeout=0.5)
+@TRANSPORTS
+def test_slow_server_times_out_with_a_clear_error(bus, transport):
+    client = policy_client(bus, timeout=0.5, transport=transport)
     started = time.monotonic()
     with pytest.raises(RequestTimeout, match="gave no reply within 0.5 s"):
         client.call(request("sleep:2"))
     assert time.monotonic() - started < 1.5
 
 
-def test_kill_9_of_server_fails_next_request_within_one_second(bus, peer):
-    client = policy_client(bus, timeout=5.0)
+@TRANSPORTS
+def test_kill_9_of_server_fails_next_request_within_one_second(bus, peer, transport):
+    client = policy_client(bus, timeout=5.0, transport=transport)
     client.call(request())
+    started = time.monotonic()
     os.kill(peer.pid, signal.SIGKILL)
     peer.wait()
-    started = time.monotonic()
     with pytest.raises(ServiceUnavailable):
         client.call(request())
     assert time.monotonic() - started < 1.0

@@ -1,0 +1,240 @@
+"""Request / reply over Zenoh, two ways, one contract.
+
+:class:`QueryClient` uses Zenoh's querier/queryable: a request goes to one server even when
+several serve the key (replicas), and a missing server is known at once. :class:`StreamClient`
+sends the request on a pub/sub key with a correlation id in the attachment and the server
+publishes the reply on a key only this client subscribes to, with ``express`` set on both
+sides: fewer hand-offs between Zenoh's and Python's threads, so a lower round trip (see
+``bench/bus.py``), at the price that every server on the key receives the request (use it
+for keys with one server, such as a policy server).
+
+Every server declared with :func:`serve_rpc` answers both. Failures are typed: no server →
+:class:`ServiceUnavailable` (at once), no reply in time → :class:`RequestTimeout`, handler
+raised or request malformed → :class:`RemoteError` (the server keeps serving).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+import queue
+import threading
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from concurrent.futures import Executor
+from typing import Any, Generic, TypeVar
+
+import zenoh
+
+from shared.errors import RemoteError, RequestTimeout, ServiceUnavailable, WireError
+from shared.messages import ErrorReply, Message, decode, encode
+
+log = logging.getLogger("skillshot.bus")
+
+M = TypeVar("M", bound=Message)
+R = TypeVar("R", bound=Message)
+
+REQUEST_SUFFIX = "_req"
+REPLY_SUFFIX = "_rep"
+CLIENT_ID_BYTES = 16
+LIVENESS_POLL_S = 0.05  # while waiting for a stream reply, how often to check the server is still there
+MAX_REPLY_PUBLISHERS = 256  # per served key: one per client that used the stream transport
+
+
+def request_key(key: str) -> str:
+    return f"{key}/{REQUEST_SUFFIX}"
+
+
+def reply_key(key: str, client_id: bytes) -> str:
+    return f"{key}/{REPLY_SUFFIX}/{client_id.hex()}"
+
+
+def _raise_if_error(message: Message, service: str) -> Message:
+    if isinstance(message, ErrorReply):
+        raise RemoteError(message.service or service, message.kind, message.message, message.field)
+    return message
+
+
+def _error_reply(service: str, exc: Exception) -> bytes:
+    field = exc.field if isinstance(exc, WireError) else None
+    return encode(ErrorReply(service=service, kind=type(exc).__name__, message=str(exc), field=field))
+
+
+def answer(payload: bytes | None, handler: Callable[[Any], Message], request_type: type[M],
+           service: str, key: str) -> tuple[bool, bytes]:
+    """Run one request through ``handler``: (True, reply bytes) or (False, ErrorReply bytes)."""
+    try:
+        if payload is None:
+            raise WireError("request has no payload")
+        return True, encode(handler(decode(payload, request_type)))
+    except Exception as exc:  # every failure goes back to the caller as a typed reply
+        if not isinstance(exc, WireError):
+            log.exception("%s handler at %s failed", service, key)
+        return False, _error_reply(service, exc)
+
+
+def serve_rpc(session: zenoh.Session, key: str, handler: Callable[[Any], Message], request_type: type[M],
+              service: str, executor: Executor | None) -> list[Any]:
+    """Declare the queryable and the stream subscriber of one server; returns what to undeclare."""
+    def on_query(query: zenoh.Query) -> None:
+        with query:
+            payload = query.payload.to_bytes() if query.payload is not None else None
+            ok, reply = answer(payload, handler, request_type, service, key)
+            (query.reply(key, reply) if ok else query.reply_err(reply))
+
+    publishers: dict[bytes, zenoh.Publisher] = {}
+    lock = threading.Lock()
+
+    def on_request(sample: zenoh.Sample) -> None:
+        attachment = sample.attachment.to_bytes() if sample.attachment is not None else b""
+        if len(attachment) <= CLIENT_ID_BYTES:
+            log.warning("dropping a stream request on %s without client id / correlation id", key)
+            return
+        client_id, correlation = attachment[:CLIENT_ID_BYTES], attachment[CLIENT_ID_BYTES:]
+        _ok, reply = answer(sample.payload.to_bytes(), handler, request_type, service, key)
+        with lock:
+            publisher = publishers.get(client_id)
+            if publisher is None:
+                if len(publishers) >= MAX_REPLY_PUBLISHERS:
+                    publishers.pop(next(iter(publishers))).undeclare()
+                publisher = publishers[client_id] = session.declare_publisher(
+                    reply_key(key, client_id), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+        publisher.put(reply, attachment=correlation)
+
+    def dispatch(fn: Callable[[Any], None]) -> Callable[[Any], None]:
+        return fn if executor is None else (lambda item: executor.submit(fn, item))
+
+    return [session.declare_queryable(key, dispatch(on_query)),
+            session.declare_subscriber(request_key(key), dispatch(on_request))]
+
+
+class Client(ABC, Generic[R]):
+    """A typed request client for one key; declared once, reused for every call."""
+
+    key: str
+    service: str
+    timeout: float
+
+    @abstractmethod
+    def call(self, request: Message) -> R:
+        """Send ``request``, return the typed reply or raise a typed bus error."""
+
+    @property
+    @abstractmethod
+    def available(self) -> bool:
+        """Whether a server is currently declared at the key."""
+
+    def wait_available(self, timeout: float) -> bool:
+        """Poll until a server is declared at the key or ``timeout`` passes."""
+        deadline = time.monotonic() + timeout
+        while not self.available:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    @abstractmethod
+    def close(self) -> None:
+        ...
+
+
+class QueryClient(Client[R]):
+    """Request/reply through a Zenoh querier (one server answers, even with replicas)."""
+
+    def __init__(self, session: zenoh.Session, key: str, reply_type: type[R], service: str, timeout: float):
+        if timeout <= 0:
+            raise ValueError(f"timeout must be positive, got {timeout}")
+        self.key, self.reply_type, self.service, self.timeout = key, reply_type, service, timeout
+        self._querier = session.declare_querier(
+            key, target=zenoh.QueryTarget.BEST_MATCHING, timeout=timeout,
+            consolidation=zenoh.ConsolidationMode.NONE,
+        )
+
+    def call(self, request: Message) -> R:
+        payload = encode(request)
+        started = time.monotonic()
+        for reply in self._querier.get(payload=payload):
+            if reply.ok is not None:
+                return _raise_if_error(decode(reply.ok.payload.to_bytes(), self.reply_type), self.service)
+            return _raise_if_error(self._error_of(reply.err.payload.to_bytes(), started), self.service)
+        if time.monotonic() - started >= 0.9 * self.timeout:
+            raise RequestTimeout(self.key, self.service, self.timeout)
+        # No reply well before the timeout: nothing is serving the key, or it just died.
+        raise ServiceUnavailable(self.key, self.service)
+
+    def _error_of(self, payload: bytes, started: float) -> ErrorReply:
+        """An error reply is ours (an encoded ErrorReply) or Zenoh's own (e.g. its query timeout)."""
+        try:
+            return decode(payload, ErrorReply)
+        except WireError:
+            if time.monotonic() - started >= 0.9 * self.timeout:
+                raise RequestTimeout(self.key, self.service, self.timeout) from None
+            text = payload.decode("utf-8", errors="replace")
+            return ErrorReply(service=self.service, kind="ZenohError", message=text)
+
+    @property
+    def available(self) -> bool:
+        return self._querier.matching_status.matching
+
+    def close(self) -> None:
+        self._querier.undeclare()
+
+
+class StreamClient(Client[R]):
+    """Request/reply over pub/sub with correlation ids and express delivery (lowest latency).
+
+    Safe to call from several threads: each call waits on its own slot.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, reply_type: type[R], service: str, timeout: float):
+        if timeout <= 0:
+            raise ValueError(f"timeout must be positive, got {timeout}")
+        self.key, self.reply_type, self.service, self.timeout = key, reply_type, service, timeout
+        self._client_id = os.urandom(CLIENT_ID_BYTES)
+        self._pending: dict[bytes, queue.SimpleQueue] = {}
+        self._counter = itertools.count()
+        self._subscriber = session.declare_subscriber(reply_key(key, self._client_id), self._on_reply)
+        self._publisher = session.declare_publisher(
+            request_key(key), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def _on_reply(self, sample: zenoh.Sample) -> None:
+        correlation = sample.attachment.to_bytes() if sample.attachment is not None else b""
+        slot = self._pending.pop(correlation, None)
+        if slot is not None:
+            slot.put(sample.payload.to_bytes())
+
+    def call(self, request: Message) -> R:
+        if not self._publisher.matching_status.matching:
+            raise ServiceUnavailable(self.key, self.service)
+        correlation = next(self._counter).to_bytes(8, "little")
+        slot: queue.SimpleQueue = queue.SimpleQueue()
+        self._pending[correlation] = slot
+        deadline = time.monotonic() + self.timeout
+        try:
+            self._publisher.put(encode(request), attachment=self._client_id + correlation)
+            while True:
+                try:
+                    payload = slot.get(timeout=min(LIVENESS_POLL_S, max(deadline - time.monotonic(), 0.0)))
+                    break
+                except queue.Empty:
+                    # A server that dies mid-request never replies: notice it, do not wait out the timeout.
+                    if not self._publisher.matching_status.matching:
+                        raise ServiceUnavailable(self.key, self.service, "the server went away") from None
+                    if time.monotonic() >= deadline:
+                        raise RequestTimeout(self.key, self.service, self.timeout) from None
+        finally:
+            self._pending.pop(correlation, None)
+        return _raise_if_error(decode(payload, self.reply_type), self.service)
+
+    @property
+    def available(self) -> bool:
+        return self._publisher.matching_status.matching
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+        self._publisher.undeclare()
+
+
+TRANSPORTS: dict[str, type[Client]] = {"query": QueryClient, "stream": StreamClient}
