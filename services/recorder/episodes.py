@@ -15,6 +15,9 @@ order). The assembler therefore keys everything on (episode, step, segment):
   ``end_timeout_s`` the episode is committed marked ``incomplete`` with the count missing,
   and the error is logged: frames are never silently lost.
 * ``discard`` drops the episode; nothing of it reaches the dataset.
+
+Every event of a committed episode (trigger, select, verify, retry, handback, ...) is kept in
+its ``meta["events"]``, so the dataset holds the decisions as well as the frames.
 """
 
 from __future__ import annotations
@@ -82,6 +85,7 @@ class EpisodeAssembler:
         self.verdicts: dict[tuple[int, int], bool] = {}
         self.current: _Open | None = None
         self.closed: set[int] = set()  # committed or discarded: late frames of these are dropped
+        self.event_log: dict[int, list[dict[str, Any]]] = {}  # every decision, kept in the episode's meta
         self.lost_frames = 0  # reported by the recorder when its ingress queue overflowed
         self.stats = AssemblerStats()
 
@@ -93,6 +97,8 @@ class EpisodeAssembler:
 
     def on_event(self, event: EpisodeEvent) -> None:
         ep, data = event.episode, event.data
+        if ep not in self.closed:
+            self.event_log.setdefault(ep, []).append({"kind": event.kind, "step": event.step, "data": data})
         if event.kind == "episode_start":
             self.starts[ep] = data
         elif event.kind == "verify" and "segment" in data:
@@ -188,10 +194,10 @@ class EpisodeAssembler:
         return True
 
     def _commit(self, cur: _Open, end: dict[str, Any], missing: int) -> None:
-        meta: dict[str, Any] = {}
+        meta: dict[str, Any] = {"events": self.event_log.get(cur.episode, [])}
         missing = max(missing, self.lost_frames)
         if missing:
-            meta = {"incomplete": True, "missing_frames": missing}
+            meta.update(incomplete=True, missing_frames=missing)
             self.stats.incomplete += 1
             log.error("robot %s episode %d is INCOMPLETE: %d frame(s) never reached the recorder",
                       self.robot_id, cur.episode, missing)
@@ -213,6 +219,7 @@ class EpisodeAssembler:
 
     def _forget(self, episode: int) -> None:
         self.closed.add(episode)
+        self.event_log.pop(episode, None)
         self._drop_frames_of(episode)
         self.starts.pop(episode, None)
         self.ends.pop(episode, None)

@@ -76,6 +76,8 @@ def test_frames_before_start_and_verdict_after_frames(setup):
     assert list(data["control_source"]) == ["policy"] * 4 + ["pick"] * 3 + ["policy"] * 3
     assert data["value"][0] == pytest.approx(0.4) and np.isnan(data["value"][1])
     assert validate(root).ok
+    events = DatasetReader(root).episodes[0]["meta"]["events"]
+    assert [e["kind"] for e in events] == ["episode_start", "verify", "episode_end"]
 
 
 def test_end_before_last_frames_waits_for_them(setup):

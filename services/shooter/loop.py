@@ -1,0 +1,225 @@
+"""The skill-space shooting loop for one rollout (paper §3), independent of the bus.
+
+The task policy acts; at every chunk boundary the critic scores the observation with the
+proposed chunk. ``V < tau`` triggers a trial: the judge selects the stage needing repair
+(its designated skill), the skill takes control from the current state with the critic
+monitoring it, and after ``consecutive_ok`` non-negative checks or ``max_skill_actions``
+executed actions the judge verifies the repair. Accepted: the policy resumes. Rejected: the
+same skill retries from where it is; more than ``max_retries`` retries discard the rollout.
+When the rollout ends (time limit, or an early completion check) the judge decides whether the
+task is complete. Every decision is an :class:`~shared.messages.EpisodeEvent`, which is how the
+recorder labels the frames and how datasets keep the decisions.
+
+A service that fails mid-rollout (a typed bus error) ends the rollout as
+``failed-infrastructure``; nothing waits longer than the clients' timeouts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from services.shooter.interfaces import ChunkSource, Critic, Judge, SkillLibrary
+from shared.errors import BusError
+from shared.messages import JudgeRequest, JudgeVerdict, Observation, SkillDescription, StepResult
+from shared.robot import Robot
+
+log = logging.getLogger("skillshot.shooter")
+
+STATUSES = ("complete", "incomplete", "discarded", "failed-infrastructure")
+EventSink = Callable[[str, int, int, dict[str, Any]], None]  # (kind, episode, step, data)
+
+
+@dataclasses.dataclass(frozen=True)
+class ShootingParams:
+    """The loop's parameters (paper defaults; c = 16 on Coffee)."""
+
+    n_exec: int = 8  # actions executed from each H-step chunk before the next decision
+    tau: float = 0.0  # trigger threshold on the value
+    consecutive_ok: int = 8  # c: non-negative checks of a skill before the judge verifies it
+    max_skill_actions: int = 100  # M: a skill's action budget per trial
+    max_retries: int = 3  # retries per rollout before it is discarded
+    shoot: bool = True  # False: the policy alone (plain rollouts, evaluation)
+    complete_check_every: int = 0  # ask the judge "complete?" every N policy chunks (0: only at the end)
+
+    def __post_init__(self) -> None:
+        for name in ("n_exec", "consecutive_ok", "max_skill_actions"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.max_retries < 0 or self.complete_check_every < 0:
+            raise ValueError("max_retries and complete_check_every must be >= 0")
+
+
+@dataclasses.dataclass
+class Segment:
+    """One skill trial: steps [start, end) of the episode, and the judge's verdict."""
+
+    index: int
+    skill: str
+    stage: int
+    start: int
+    end: int = -1
+    accepted: bool = False
+
+
+@dataclasses.dataclass
+class RolloutResult:
+    seed: int
+    episode: int
+    status: str  # one of STATUSES
+    steps: int
+    judge_complete: bool
+    triggers: int = 0
+    retries: int = 0
+    segments: list[Segment] = dataclasses.field(default_factory=list)
+    error: str | None = None
+
+    @property
+    def accepted_segments(self) -> list[Segment]:
+        return [s for s in self.segments if s.accepted]
+
+    def summary(self) -> dict[str, Any]:
+        return {**{k: v for k, v in dataclasses.asdict(self).items() if k != "segments"},
+                "segments": [dataclasses.asdict(s) for s in self.segments]}
+
+
+class _Discard(Exception):
+    """The retry budget is exhausted: the rollout is discarded."""
+
+
+@dataclasses.dataclass
+class _Rollout:
+    """Mutable state of the rollout in progress."""
+
+    episode: int
+    obs: Observation
+    step: int = 0
+    done: bool = False
+    triggers: int = 0
+    retries: int = 0
+    chunks: int = 0
+    segments: list[Segment] = dataclasses.field(default_factory=list)
+
+
+class ShootingLoop:
+    """Runs rollouts on one robot with the given policy, critic, skills and judge."""
+
+    def __init__(self, robot: Robot, policy: ChunkSource, critic: Critic | None, skills: SkillLibrary | None,
+                 judge: Judge, params: ShootingParams, emit: EventSink, instruction: str, stages: list[str]):
+        if params.shoot and (critic is None or skills is None):
+            raise ValueError("shooting needs a critic and a skill library (or params.shoot=False)")
+        self.robot, self.policy, self.critic, self.skills, self.judge = robot, policy, critic, skills, judge
+        self.params, self.emit = params, emit
+        self.instruction, self.stages = instruction, list(stages)
+        descriptions = skills.descriptions() if skills else {}
+        self._skill_list = tuple(SkillDescription(name=n, description=d) for n, d in descriptions.items())
+
+    # --- helpers ---------------------------------------------------------------------------
+
+    def _obs(self, obs: Observation) -> dict[str, Any]:
+        return {"cameras": obs.cameras, "state": obs.state, "instruction": self.instruction}
+
+    def _ask(self, question: str, ro: _Rollout, stage: int | None = None, skill: str | None = None) -> JudgeVerdict:
+        return self.judge.ask(JudgeRequest(question=question, robot_id=self.robot.robot_id,
+                                           instruction=self.instruction, stages=tuple(self.stages),
+                                           skills=self._skill_list, cameras=ro.obs.cameras, stage=stage, skill=skill))
+
+    def _event(self, event_kind: str, ro: _Rollout, **data: Any) -> None:
+        self.emit(event_kind, ro.episode, ro.step, data)
+
+    def _execute(self, ro: _Rollout, actions: np.ndarray, source: str, value: float | None,
+                 segment: int = -1, stage: int = -1) -> None:
+        result: StepResult = self.robot.step(actions, source=source, segment=segment, value=value, stage=stage)
+        ro.obs, ro.step, ro.done = result.observation, ro.step + result.applied, result.done
+
+    # --- the loop --------------------------------------------------------------------------
+
+    def run(self, seed: int, kind: str = "shooting", round_index: int = 0, dataset: str = "default",
+            checkpoint: str = "") -> RolloutResult:
+        first = self.robot.reset(seed)
+        ro = _Rollout(episode=first.observation.episode, obs=first.observation, done=first.done)
+        self._event("episode_start", ro, task=self.instruction, kind=kind, round=round_index, dataset=dataset,
+                    policy_checkpoint=checkpoint, meta={"seed": seed})
+        status, complete, error = "incomplete", False, None
+        try:
+            complete = self._run_until_done(ro)
+            status = "complete" if complete else "incomplete"
+        except _Discard:
+            status = "discarded"
+            self._event("discard", ro, reason=f"more than {self.params.max_retries} retries")
+        except (BusError, ValueError) as exc:
+            status, error = "failed-infrastructure", f"{type(exc).__name__}: {exc}"
+            log.error("rollout seed %d ended by a failing service: %s", seed, error)
+            self._event("infrastructure_failure", ro, error=error)
+            self._event("discard", ro, reason=error)
+        result = RolloutResult(seed=seed, episode=ro.episode, status=status, steps=ro.step, judge_complete=complete,
+                               triggers=ro.triggers, retries=ro.retries, segments=ro.segments, error=error)
+        if status in ("complete", "incomplete"):
+            self._event("episode_end", ro, frames=ro.step, judge_verdict={"complete": complete},
+                        outcome={"success": complete, "status": status, "triggers": ro.triggers,
+                                 "retries": ro.retries, "accepted_segments": len(result.accepted_segments)})
+        return result
+
+    def _run_until_done(self, ro: _Rollout) -> bool:
+        p = self.params
+        while not ro.done:
+            obs = self._obs(ro.obs)
+            chunk = np.asarray(self.policy.sample(obs), np.float32)
+            value = self.critic.value(obs, chunk) if p.shoot else None
+            if value is not None and value < p.tau:
+                ro.triggers += 1
+                self._event("trigger", ro, value=float(value))
+                selection = self._ask("select", ro)
+                self._event("select", ro, needed=selection.answer, stage=selection.stage, skill=selection.skill,
+                            reason=selection.reason, safe_default=selection.safe_default)
+                if selection.answer and selection.skill and selection.stage is not None:
+                    if selection.skill not in {s.name for s in self._skill_list}:
+                        raise ValueError(f"the judge selected skill {selection.skill!r}, not in the library")
+                    self._repair(ro, selection.stage, selection.skill)
+                    continue
+            self._execute(ro, chunk[: p.n_exec], "policy", value)
+            ro.chunks += 1
+            if p.complete_check_every and ro.chunks % p.complete_check_every == 0 and not ro.done:
+                verdict = self._ask("complete", ro)
+                if verdict.answer:
+                    self._event("complete", ro, complete=True, reason=verdict.reason, early=True)
+                    return True
+        verdict = self._ask("complete", ro)
+        self._event("complete", ro, complete=verdict.answer, reason=verdict.reason,
+                    safe_default=verdict.safe_default)
+        return verdict.answer
+
+    def _repair(self, ro: _Rollout, stage: int, skill: str) -> None:
+        """Shoot ``skill`` until the judge accepts the repair, time runs out, or the budget is spent."""
+        p = self.params
+        while not ro.done:
+            segment = Segment(index=len(ro.segments), skill=skill, stage=stage, start=ro.step)
+            ro.segments.append(segment)
+            self._event("skill_start", ro, segment=segment.index, skill=skill, stage=stage)
+            executed, ok_streak = 0, 0
+            while executed < p.max_skill_actions and not ro.done:
+                obs = self._obs(ro.obs)
+                chunk = np.asarray(self.skills.sample(skill, obs), np.float32)
+                value = self.critic.value(obs, chunk)
+                ok_streak = ok_streak + 1 if value >= p.tau else 0
+                n = min(p.n_exec, p.max_skill_actions - executed)
+                self._execute(ro, chunk[:n], skill, value, segment=segment.index, stage=stage)
+                executed += n
+                if ok_streak >= p.consecutive_ok:
+                    break
+            segment.end = ro.step
+            verdict = self._ask("verify", ro, stage=stage, skill=skill)
+            segment.accepted = bool(verdict.answer)
+            self._event("verify", ro, segment=segment.index, accepted=segment.accepted, skill=skill, stage=stage,
+                        reason=verdict.reason, safe_default=verdict.safe_default)
+            if segment.accepted:
+                self._event("handback", ro, segment=segment.index)
+                return
+            ro.retries += 1
+            if ro.retries > p.max_retries:
+                raise _Discard
+            self._event("retry", ro, segment=segment.index, retries=ro.retries)
