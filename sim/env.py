@@ -167,8 +167,9 @@ class Env(gymnasium.Env):
     # ------------------------------------------------------------------ ground truth
     def _update_monitor(self) -> None:
         predicates = self.task.stage_predicates()
-        events = self.task.detect_failures(self.step_count) if self.step_count else []
-        self.monitor.update(predicates, self.task.success(predicates), events)
+        success = self.task.success(predicates)
+        events = self.task.detect_failures(self.step_count, success) if self.step_count else []
+        self.monitor.update(predicates, success, events)
 
     def _info(self) -> dict[str, Any]:
         return {"step": self.step_count, "time": float(self.physics.data.time), "stage": self.monitor.stage_index}

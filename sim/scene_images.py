@@ -1,6 +1,7 @@
-"""Render each registered task's initial scene from the front camera: ``python -m sim.scene_images``.
+"""Render each registered task from the front camera: ``python -m sim.scene_images [DIR]``.
 
-Writes ``docs/tasks/<task>.png`` (480 x 360) -- the pictures the README shows.
+Writes ``DIR/<task>.png`` (initial scene, 480 x 360, the picture the docs show), ``<task>_wrist.png``
+(the wrist camera's view of it) and ``<task>_done.png`` (the end of a successful expert demo).
 """
 
 from __future__ import annotations
@@ -11,9 +12,14 @@ from pathlib import Path
 import cv2
 
 from sim.env import Env
+from sim.experts.rollout import run_task_demo
 from sim.registry import TASKS
 
 IMAGE_SIZE = (360, 480)  # height, width
+
+
+def _write(path: Path, image) -> None:
+    cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,7 +31,10 @@ def main(argv: list[str] | None = None) -> int:
         obs, _ = env.reset(seed=0)
         for camera, image in obs["cameras"].items():
             suffix = "" if camera == "front" else f"_{camera}"
-            cv2.imwrite(str(out_dir / f"{name}{suffix}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+            _write(out_dir / f"{name}{suffix}.png", image)
+        with env.cameras_off():
+            run_task_demo(env, seed=0)
+        _write(out_dir / f"{name}_done.png", env.render())
         env.close()
         print(f"wrote {out_dir / name}.png")
     return 0

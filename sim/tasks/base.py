@@ -12,6 +12,7 @@ A task is bound to one ``Physics`` and reads it directly. Contracts:
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -154,19 +155,20 @@ class Task(ABC):
     def reset_task_tracker(self) -> None:  # noqa: B027 -- optional hook, most tasks add fields
         """Hook for task-specific tracker fields."""
 
-    def detect_failures(self, step: int) -> list[dict[str, Any]]:
-        events = self._common_failures(step)
+    def detect_failures(self, step: int, task_done: bool = False) -> list[dict[str, Any]]:
+        """New failure events at control step ``step``; an idle gripper after success is no stall."""
+        events = self._common_failures(step, task_done)
         events += self.task_failures(step)
         return events
 
     def task_failures(self, step: int) -> list[dict[str, Any]]:
         return []
 
-    def _common_failures(self, step: int) -> list[dict[str, Any]]:
+    def _common_failures(self, step: int, task_done: bool) -> list[dict[str, Any]]:
         """Drops, missed grasps and stalls, which look the same in every task."""
         p, tr, t = self.physics, self.tracker, self.physics.data.time
         events: list[dict[str, Any]] = []
-        ee = p.ee_pos()
+        ee = p.ee_pos().tolist()  # plain floats: math.dist is far cheaper than numpy on 3-vectors
         width = p.width()
         for name in self.graspable:
             group = self.group[name]
@@ -174,20 +176,19 @@ class Task(ABC):
             if tr["held"][name] and not held and not p.supported(group):
                 events.append(failure_event("object_dropped", step, t, f"{name} slipped or was released in the air"))
             tr["held"][name] = held
-            pos = self.object_position(name)
-            if pos[2] < -0.05 and not tr.setdefault(f"off_table_{name}", False):
+            if self.object_position(name)[2] < -0.05 and not tr.setdefault(f"off_table_{name}", False):
                 tr[f"off_table_{name}"] = True
                 events.append(failure_event("object_dropped", step, t, f"{name} fell off the table"))
         if width < MISSED_GRASP_WIDTH and tr["missed_armed"] and p.last_width_command < MISSED_GRASP_WIDTH:
-            near = [n for n in self.graspable if np.linalg.norm(self.object_position(n) - ee) < MISSED_GRASP_REACH]
+            near = [n for n in self.graspable if math.dist(self.object_position(n), ee) < MISSED_GRASP_REACH]
             if near:
                 events.append(failure_event("missed_grasp", step, t, f"fingers closed on nothing next to {near[0]}"))
             tr["missed_armed"] = False
         elif width > REOPEN_WIDTH:
             tr["missed_armed"] = True
-        anchor = np.asarray(tr["stall_anchor"])
-        if np.linalg.norm(ee - anchor[:3]) > STALL_MOTION_M or abs(width - anchor[3]) > 0.005:
-            tr["stall_anchor"], tr["stall_step"], tr["stall_reported"] = ee.tolist() + [width], step, False
+        anchor = tr["stall_anchor"]
+        if math.dist(ee, anchor[:3]) > STALL_MOTION_M or abs(width - anchor[3]) > 0.005 or task_done:
+            tr["stall_anchor"], tr["stall_step"], tr["stall_reported"] = ee + [width], step, False
         elif (step - tr["stall_step"]) * p.control_dt >= STALL_SECONDS and not tr["stall_reported"]:
             tr["stall_reported"] = True
             events.append(failure_event("stalled", step, t, f"gripper idle for {STALL_SECONDS:.0f} s"))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -48,6 +50,15 @@ def test_task_contract(state_env):
     state = state_env.privileged_state()
     assert state["stage_predicates"] == [False] * len(task.stages)
     assert state["stage_index"] == 0 and state["progress"] == 0.0 and not state["success"]
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_gymnasium_env_checker_passes(task):
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # advice about unbounded / non-normalised boxes, by design
+        check_env(Env(task, resolution=16), skip_render_check=True)
 
 
 def test_registry_rejects_unknown_task():
