@@ -48,6 +48,7 @@ class GeminiChat(ChatModel):
         config = types.GenerateContentConfig(
             system_instruction=prompt.system, temperature=self.temperature,
             response_mime_type="application/json" if self.json_mode else None,
+            automatic_function_calling=types.AutomaticFunctionCallingConfig(disable=True),  # no tools here
         )
         try:
             response = self.client.models.generate_content(

@@ -65,8 +65,8 @@ class OpenAIChat(ChatModel):
             if is_retryable_status(exc.status_code):
                 raise ModelTransientError(message, retry_after_seconds(exc.response.headers)) from exc
             raise ModelRequestError(message) from exc
-        except openai.APIError as exc:  # a 200 whose body is not a chat completion
-            raise ModelTransientError(f"unusable response: {exc}") from exc
+        except (openai.APIError, ValueError) as exc:  # a 200 whose body is not a chat completion
+            raise ModelTransientError(f"unusable response: {type(exc).__name__}: {exc}") from exc
         if not completion.choices:
             return ""
         return completion.choices[0].message.content or ""
