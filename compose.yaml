@@ -10,6 +10,8 @@ x-skillshot-service: &skillshot-service
     context: .
     args:
       BASE_IMAGE: ${SKILLSHOT_BASE_IMAGE:-python:3.11-slim-bookworm}
+      # CPU torch by default; a CUDA host: SKILLSHOT_TORCH_INDEX=https://download.pytorch.org/whl/cu128
+      TORCH_INDEX: ${SKILLSHOT_TORCH_INDEX:-https://download.pytorch.org/whl/cpu}
   environment: &skillshot-env
     SKILLSHOT_RUN_ID: ${SKILLSHOT_RUN_ID:-default}
     SKILLSHOT_CONNECT: tcp/router:7447
@@ -25,10 +27,14 @@ x-skillshot-service: &skillshot-service
 services:
   router:
     # The official router image; override with ZENOH_ROUTER_IMAGE (e.g. a locally built one).
+    # ZENOH_ROUTER_COMMAND replaces zenohd's arguments: with the skillshot image as the router,
+    # ZENOH_ROUTER_COMMAND="router --listen tcp/0.0.0.0:7447" (tests/containers/run.sh does this).
     image: ${ZENOH_ROUTER_IMAGE:-eclipse/zenoh:1.10.2}
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    command: ${ZENOH_ROUTER_COMMAND:---listen tcp/0.0.0.0:7447 --no-multicast-scouting}
+    environment:
+      SKILLSHOT_RUN_ID: ${SKILLSHOT_RUN_ID:-default}
     ports:
-      - "7447:7447"
+      - "${SKILLSHOT_ROUTER_PORT:-7447}:7447"
     restart: unless-stopped
 
   sim:
@@ -36,6 +42,64 @@ services:
     command: ["sim", "--task", "stack3", "--instance", "r0"]
     healthcheck:
       test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "sim/r0"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 30s
+
+  policy:
+    <<: *skillshot-service
+    command: ["policy", "--task", "stack3", "--instance", "0"]
+    environment:
+      <<: *skillshot-env
+      SKILLSHOT_CHECKPOINT: ${SKILLSHOT_POLICY_CHECKPOINT:-}
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+    healthcheck:
+      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "policy/0"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
+  skills:
+    <<: *skillshot-service
+    command: ["skills", "--instance", "0"]
+    environment:
+      <<: *skillshot-env
+      SKILLSHOT_CHECKPOINT: ${SKILLSHOT_SKILLS_CHECKPOINT:-}
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+    healthcheck:
+      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "skills/0"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
+  value:
+    <<: *skillshot-service
+    command: ["value", "--task", "stack3", "--instance", "0"]
+    environment:
+      <<: *skillshot-env
+      SKILLSHOT_CHECKPOINT: ${SKILLSHOT_VALUE_CHECKPOINT:-}
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+    healthcheck:
+      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "value/0"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -51,6 +115,7 @@ services:
       interval: 10s
       timeout: 5s
       retries: 3
+      start_period: 30s
 
 volumes:
   datasets:

@@ -21,6 +21,11 @@ SERVICES: dict[str, ServiceEntry] = {
     "router": ServiceEntry("services.router", "Zenoh router: every other service connects to it"),
     "sim": ServiceEntry("services.sim", "simulated robot: observations, lock-step step/reset, privileged state",
                         args=("--task", "stack3"), instance="r0"),
+    "policy": ServiceEntry("services.policy", "task policy server: observation -> action chunk (batched, hot reload)",
+                           args=("--task", "stack3"), gpu=True),
+    "skills": ServiceEntry("services.skills", "skill library server: one key per skill", gpu=True),
+    "value": ServiceEntry("services.value", "value critic: V(observation, chunk) decides when to shoot",
+                          args=("--task", "stack3"), gpu=True),
     "recorder": ServiceEntry("services.recorder", "writes every episode of the run to LeRobot v3 datasets; Rerun"),
 }
 

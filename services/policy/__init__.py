@@ -1,0 +1,1 @@
+"""The policy server: the task policy behind the bus."""

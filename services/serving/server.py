@@ -1,0 +1,140 @@
+"""What the policy, skills and value servers share: a hot-swappable model slot and batching.
+
+A :class:`ModelService` loads its checkpoint at start (or waits for one to be announced),
+follows the model's latched checkpoint key and reloads in the background when a new one is
+announced. A batch takes the model that is current when it starts, so a reload never fails
+or drops a request in flight, and every reply names the checkpoint that produced it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+from services.serving.batcher import Batcher
+from shared.messages import CheckpointAnnouncement
+from shared.service import Service, ServiceConfig, option
+
+log = logging.getLogger("skillshot.serving")
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelServerConfig(ServiceConfig):
+    """A model server: which checkpoint to serve, how to batch, where reloads are announced."""
+
+    checkpoint: str = option("", "checkpoint directory to load at start (empty: wait for an announcement)")
+    model: str = option("", "model name whose announcements trigger a hot reload, e.g. policy/stack3 "
+                            "(empty: the server's default for its task)")
+    max_batch: int = option(8, "most requests run in one forward pass")
+    linger_ms: float = option(0.5, "how long a batch waits for more requests to join, in milliseconds")
+    torch_threads: int = option(1, "torch intra-op threads for inference")
+    request_timeout_s: float = option(30.0, "longest a request may wait for its batch")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.max_batch < 1 or self.torch_threads < 1:
+            raise ValueError("max_batch and torch_threads must be >= 1")
+        if not 0 <= self.linger_ms <= 100:
+            raise ValueError(f"linger_ms must be within 0-100, got {self.linger_ms}")
+
+
+class ModelNotReady(RuntimeError):
+    """No checkpoint is loaded yet (none given at start and none announced)."""
+
+
+class ModelSlot:
+    """The model being served; swapped atomically when a reload finishes."""
+
+    def __init__(self, kind: str):
+        self.kind = kind
+        self._current: tuple[Any, str] | None = None
+        self._lock = threading.Lock()
+        self._loading = threading.Lock()
+        self.reloads = 0
+
+    def get(self) -> tuple[Any, str]:
+        current = self._current
+        if current is None:
+            raise ModelNotReady(f"no {self.kind} checkpoint loaded yet: start with --checkpoint or announce one")
+        return current
+
+    @property
+    def checkpoint_id(self) -> str | None:
+        return None if self._current is None else self._current[1]
+
+    def load(self, path: str) -> str:
+        from services.learning import load_checkpoint
+
+        with self._loading:  # one load at a time; requests keep using the current model meanwhile
+            model = load_checkpoint(path, kind=self.kind)
+            model.eval()
+            checkpoint_id = model.checkpoint_id or path
+            with self._lock:
+                self._current = (model, checkpoint_id)
+                self.reloads += 1
+        log.info("serving %s checkpoint %s", self.kind, checkpoint_id)
+        return checkpoint_id
+
+
+class ModelService(Service):
+    """Base of the model servers. Subclasses set ``kind``, ``default_model()`` and ``serve_keys()``."""
+
+    kind: str
+    config: ModelServerConfig
+
+    def default_model(self) -> str:
+        raise NotImplementedError
+
+    def run_batch(self, items: list[Any]) -> list[Any]:
+        raise NotImplementedError
+
+    def serve_keys(self) -> None:
+        raise NotImplementedError
+
+    def setup(self) -> None:
+        import torch
+
+        torch.set_num_threads(self.config.torch_threads)
+        self.slot = ModelSlot(self.kind)
+        if self.config.checkpoint:
+            self.slot.load(self.config.checkpoint)
+        self.batcher = Batcher(self.run_batch, self.config.max_batch, self.config.linger_ms / 1000,
+                               name=f"{self.kind}-batcher")
+        # handlers wait for their batch: they must not sit on Zenoh's receive thread
+        self.handlers = ThreadPoolExecutor(max_workers=max(4, 2 * self.config.max_batch),
+                                           thread_name_prefix=f"{self.kind}-request")
+        self.reloader = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{self.kind}-reload")
+        self.serve_keys()
+        model_name = self.config.model or self.default_model()
+        self.bus.follow_latched(self.bus.keys.checkpoint(model_name), CheckpointAnnouncement, self._announced)
+
+    def _announced(self, announcement: CheckpointAnnouncement) -> None:
+        if announcement.checkpoint_id == self.slot.checkpoint_id:
+            return
+        log.info("checkpoint %s announced: reloading", announcement.checkpoint_id)
+        self.reloader.submit(self._reload, announcement.path)
+
+    def _reload(self, path: str) -> None:
+        try:
+            self.slot.load(path)
+        except Exception:  # a bad checkpoint must not take the server down: keep serving the old one
+            log.exception("reload from %s failed; still serving %s", path, self.slot.checkpoint_id)
+
+    def submit(self, item: Any) -> Any:
+        return self.batcher.submit(item, timeout=self.config.request_timeout_s)
+
+    def describe(self) -> dict[str, Any]:
+        info: dict[str, Any] = {"kind": self.kind, "checkpoint": self.slot.checkpoint_id,
+                                "reloads": self.slot.reloads, "mean_batch": round(self.batcher.mean_batch, 2)}
+        if self.slot.checkpoint_id is not None:
+            model, _ = self.slot.get()
+            info["spec"] = model.spec.to_dict()
+        return info
+
+    def close(self) -> None:
+        self.batcher.close()
+        self.handlers.shutdown(wait=False, cancel_futures=True)
+        self.reloader.shutdown(wait=False, cancel_futures=True)

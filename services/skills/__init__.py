@@ -1,0 +1,1 @@
+"""The skills server: the skill library behind the bus, one key per skill."""

@@ -1,0 +1,127 @@
+"""Policy, skills and value servers as real processes; clients with the models' interface."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from serving_helpers import HORIZON, SKILLS, observation
+
+from services.learning import load_checkpoint
+from services.serving.clients import PolicyClient, SkillLibraryClient, ValueClient
+from shared.bus import Bus, BusConfig
+from shared.errors import RemoteError
+from shared.messages import CheckpointAnnouncement, Command, Reply
+
+
+def start(processes, module, run_id, port, *args):
+    proc = processes.start("-m", module, "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}", *args)
+    processes.wait_for_line(proc, "live on run", timeout=90)
+    return proc
+
+
+@pytest.fixture
+def bus(run_id, port):
+    with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), run_id) as b:
+        yield b
+
+
+def test_policy_server_matches_the_local_model_and_names_its_checkpoint(processes, run_id, port, bus, checkpoints):
+    start(processes, "services.policy", run_id, port, "--task", "stack3", "--checkpoint", checkpoints["policy"])
+    client = PolicyClient(bus, bus.keys.policy("stack3"))
+    assert client.wait_available(10)
+    local = load_checkpoint(checkpoints["policy"], kind="policy")
+    noise = np.random.default_rng(0).standard_normal((HORIZON, 7)).astype(np.float32)
+    obs = observation(1)
+    remote_chunk = client.sample(obs, noise)
+    np.testing.assert_allclose(remote_chunk, local.sample(obs, noise), atol=1e-5)
+    assert client.last_checkpoint == local.checkpoint_id
+    assert remote_chunk.shape == (HORIZON, 7)
+
+
+def test_spec_mismatch_is_named(processes, run_id, port, bus, checkpoints):
+    start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"])
+    client = PolicyClient(bus, bus.keys.policy("stack3"))
+    assert client.wait_available(10)
+    with pytest.raises(RemoteError, match="observation.state") as err:
+        client.sample(observation(0, proprio_dim=5))
+    assert err.value.kind == "SpecMismatch"
+    info = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(Command(name="info")).data
+    assert info["spec"]["proprio_dim"] == 9 and info["checkpoint"]
+
+
+def test_hot_reload_under_concurrent_requests_drops_nothing(processes, run_id, port, bus, checkpoints):
+    start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"], "--max-batch", "4")
+    clients = [PolicyClient(bus, bus.keys.policy("stack3"), timeout=20) for _ in range(4)]
+    assert clients[0].wait_available(10)
+    seen, errors, stop = [], [], threading.Event()
+
+    def hammer(client, seed):
+        while not stop.is_set():
+            try:
+                client.sample(observation(seed))
+                seen.append(client.last_checkpoint)
+            except Exception as exc:  # the test's point: there must be none
+                errors.append(exc)
+
+    threads = [threading.Thread(target=hammer, args=(c, i)) for i, c in enumerate(clients)]
+    for t in threads:
+        t.start()
+    time.sleep(0.5)
+    new = load_checkpoint(checkpoints["policy_b"], kind="policy").checkpoint_id
+    announcer = bus.latched_publisher(bus.keys.checkpoint("policy/stack3"))
+    announcer.put(CheckpointAnnouncement(model="policy/stack3", checkpoint_id=new, path=checkpoints["policy_b"]))
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and (not seen or seen[-1] != new):
+        time.sleep(0.05)
+    time.sleep(0.3)
+    stop.set()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert seen[-1] == new and seen[0] != new
+    switched = seen.index(new)
+    assert all(c == new for c in seen[switched:])
+
+
+def test_server_without_checkpoint_loads_the_announced_one(processes, run_id, port, bus, checkpoints):
+    announcer = bus.latched_publisher(bus.keys.checkpoint("policy/stack3"))
+    start(processes, "services.policy", run_id, port)
+    client = PolicyClient(bus, bus.keys.policy("stack3"))
+    assert client.wait_available(10)
+    with pytest.raises(RemoteError, match="no policy checkpoint loaded yet"):
+        client.sample(observation())
+    announcer.put(CheckpointAnnouncement(model="policy/stack3", checkpoint_id="x", path=checkpoints["policy"]))
+    deadline = time.monotonic() + 20
+    while True:
+        try:
+            client.sample(observation())
+            break
+        except RemoteError:
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+
+
+def test_skills_server_lists_and_serves_each_skill(processes, run_id, port, bus, checkpoints):
+    start(processes, "services.skills", run_id, port, "--checkpoint", checkpoints["skills"])
+    library = SkillLibraryClient(bus)
+    assert library.wait_available(10)
+    assert library.descriptions() == SKILLS
+    local = load_checkpoint(checkpoints["skills"], kind="skill")
+    noise = np.zeros((HORIZON, 7), np.float32)
+    obs = observation(2)
+    np.testing.assert_allclose(library.sample("pick_red", obs, noise),
+                               local.for_skill("pick_red").sample(obs, noise), atol=1e-5)
+    assert library.sample("place_red_on_green", obs).shape == (HORIZON, 7)
+
+
+def test_value_server_scores_like_the_local_model(processes, run_id, port, bus, checkpoints):
+    start(processes, "services.value", run_id, port, "--checkpoint", checkpoints["value"])
+    critic = ValueClient(bus, "stack3")
+    assert critic.wait_available(10)
+    obs = observation(3)
+    chunk = np.zeros((HORIZON, 7), np.float32)
+    score = critic.score(obs, chunk)
+    assert np.isfinite(score.value) and score.predicted_state.shape == (9,) and score.checkpoint
+    with pytest.raises(RemoteError, match="actions: shape"):
+        critic.value(obs, np.zeros((8, 7), np.float32))
