@@ -12,6 +12,7 @@ import pytest
 from fake_model_apis import FakeModelAPI, Recorded, Scripted, api_error
 from judge_helpers import stack3_request
 
+from services.judge.backends import ChatModel, ModelJudge, RetryPolicy
 from services.judge.config import JudgeConfig
 from services.judge.prompt import SYSTEM_PROMPT
 from services.judge.service import build_backend
@@ -167,3 +168,21 @@ def test_the_gemini_backend_needs_a_key():
     config = JudgeConfig(backend="gemini", api_key_env="JUDGE_TEST_KEY")
     with pytest.raises(ValueError, match=r"\$JUDGE_TEST_KEY"):
         build_backend(config, env={})
+
+
+def test_backoff_doubles_and_honours_retry_after_within_the_cap():
+    policy = RetryPolicy(backoff_s=1.0, max_backoff_s=5.0)
+    assert [policy.pause(i, None) for i in range(4)] == [1.0, 2.0, 4.0, 5.0]
+    assert policy.pause(0, 0.25) == 0.25 and policy.pause(0, 100.0) == 5.0
+
+
+class ExplodingModel(ChatModel):
+    api, model = "openai", "broken"
+
+    def generate(self, prompt):
+        raise KeyError("a library bug")
+
+
+def test_an_unexpected_client_error_still_gives_a_safe_verdict():
+    verdict = ModelJudge(ExplodingModel(), RetryPolicy(retries=3)).ask(stack3_request("verify", stage=0, skill="pick"))
+    assert verdict.safe_default and not verdict.answer and "KeyError" in verdict.reason
