@@ -99,10 +99,11 @@ class LearnedModel(nn.Module, ABC):
 
     def encode(self, batch: Mapping[str, Any], augment_rng: np.random.Generator | None = None) -> torch.Tensor:
         """Collated features -> ``[B, cond_dim]``. ``augment_rng`` turns on training-time image augmentation."""
-        proprio = self.normalizer.normalize(STATE, _float_tensor(batch[STATE]))
+        clip = self.config.state_clip or None
+        proprio = self.normalizer.normalize(STATE, _float_tensor(batch[STATE]), clip)
         objects = None
         if self.config.uses_object_state:
-            objects = self.normalizer.normalize(OBJECTS, _float_tensor(batch[OBJECTS]))
+            objects = self.normalizer.normalize(OBJECTS, _float_tensor(batch[OBJECTS]), clip)
         images = {name: torch.as_tensor(np.asarray(batch[image_key(name)])) for name in self.obs_encoder.cameras}
         text = self.text_table.lookup(list(batch[TASK]))
         if self.config.image_shift == 0:

@@ -71,6 +71,10 @@ class ModelConfig(JsonConfig):
     cnn_keypoints: int = 32
     # Random-shift augmentation in pixels applied to training images (0 disables); DrQ-style.
     image_shift: int = 4
+    # Hidden layers (hidden_dim wide) of the observation encoder between its input projection and its
+    # cond_dim output; they
+    # run once per chunk, not per Euler step, so depth here costs training time but almost no latency.
+    encoder_layers: int = 2
     # Width of the observation feature vector that conditions the flow head.
     cond_dim: int = 256
     # Width of each hidden layer of the flow head and the state encoder MLP.
@@ -89,10 +93,15 @@ class ModelConfig(JsonConfig):
     # t ~ Beta(alpha, beta) during training (pi0: Beta(1.5, 1), more weight on noisy times).
     time_beta_alpha: float = 1.5
     time_beta_beta: float = 1.0
+    # Normalised proprio / object-state inputs are clipped to [-state_clip, state_clip] (0 disables).
+    state_clip: float = 5.0
     # How actions are normalised from dataset stats: "mean_std" (z-score) or "min_max" (to [-1, 1]).
     action_norm: str = "mean_std"
     # Seed of the generator that draws initial noise when sample() gets noise=None.
     noise_seed: int = 0
+    # Clip sampled actions to the per-dimension [min, max] of the training actions: the demos were valid
+    # actions, so the clipped chunk is too (the sim refuses out-of-range actions rather than clipping).
+    clip_actions: bool = True
 
     def __post_init__(self) -> None:
         _require(self.obs_mode in OBS_MODES, f"obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
@@ -101,12 +110,14 @@ class ModelConfig(JsonConfig):
         for name in ("proprio_dim", "action_dim", "horizon", "cond_dim", "hidden_dim", "num_layers",
                      "time_embed_dim", "text_dim", "num_inference_steps", "cnn_keypoints"):
             _require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        _require(self.encoder_layers >= 0, f"encoder_layers must be >= 0, got {self.encoder_layers}")
         _require(self.objects_dim >= 0, f"objects_dim must be >= 0, got {self.objects_dim}")
         _require(1 <= self.n_action_steps <= self.horizon,
                  f"n_action_steps must be in [1, horizon={self.horizon}], got {self.n_action_steps}")
         _require(self.time_embed_dim % 2 == 0, f"time_embed_dim must be even, got {self.time_embed_dim}")
         _require(self.time_beta_alpha > 0 and self.time_beta_beta > 0, "time Beta parameters must be > 0")
         _require(self.image_shift >= 0, f"image_shift must be >= 0, got {self.image_shift}")
+        _require(self.state_clip >= 0, f"state_clip must be >= 0, got {self.state_clip}")
         if self.uses_images:
             _require(len(self.cameras) >= 1, "rgb modes need at least one camera")
             _require(len(set(self.cameras)) == len(self.cameras), f"duplicate camera names in {self.cameras}")
@@ -155,8 +166,9 @@ class TrainConfig(JsonConfig):
     steps: int = 3000
     # Windows per step.
     batch_size: int = 256
-    # Peak AdamW learning rate.
-    lr: float = 3e-4
+    # Peak AdamW learning rate. Measured on 50 Stack-3 / Drawer demos (state config, 3000 x 256): 3e-3
+    # reached a 0.6x lower loss than 3e-4 and halved the open-loop action error.
+    lr: float = 3e-3
     # AdamW decoupled weight decay.
     weight_decay: float = 1e-4
     # Linear warm-up steps before the peak learning rate.

@@ -109,7 +109,10 @@ class ObservationEncoder(nn.Module):
         in_dim += sum(encoder.out_dim for encoder in self.cameras.values())
         self.features_in = nn.Linear(in_dim, config.hidden_dim)
         self.text_in = nn.Linear(config.text_dim, config.hidden_dim, bias=False)
-        self.out = nn.Sequential(nn.SiLU(), nn.Linear(config.hidden_dim, config.cond_dim))
+        layers: list[nn.Module] = []
+        for _ in range(config.encoder_layers):
+            layers += [nn.SiLU(), nn.Linear(config.hidden_dim, config.hidden_dim)]
+        self.out = nn.Sequential(*layers, nn.SiLU(), nn.Linear(config.hidden_dim, config.cond_dim))
 
     def forward(self, proprio: torch.Tensor, objects: torch.Tensor | None, images: dict[str, torch.Tensor],
                 text: tuple[torch.Tensor, torch.Tensor], augment_rng: np.random.Generator | None = None) -> torch.Tensor:

@@ -14,8 +14,9 @@ import torch
 from torch import nn
 
 STAT_NAMES = ("mean", "std", "min", "max")
-# A constant feature (a gripper that never moves in the demos) must not blow up the normalised value.
-_MIN_SCALE = 1e-3
+# A near-constant feature (a cube's tilt quaternion component, an EE roll that never changes in the demos)
+# must not turn sensor-level jitter into large inputs: scales are floored at 1 cm / ~0.01 rad.
+_MIN_SCALE = 1e-2
 
 Stats = Mapping[str, Mapping[str, np.ndarray]]
 
@@ -84,9 +85,16 @@ class Normalizer(nn.Module):
             return half_range, (s.max + s.min) / 2
         return s.std.clamp_min(_MIN_SCALE), s.mean
 
-    def normalize(self, feature: str, x: torch.Tensor) -> torch.Tensor:
+    def clip_to_range(self, feature: str, x: torch.Tensor) -> torch.Tensor:
+        s = self._stats(feature)
+        return torch.maximum(torch.minimum(x, s.max), s.min)
+
+    def normalize(self, feature: str, x: torch.Tensor, clip: float | None = None) -> torch.Tensor:
+        """``clip`` bounds the result to [-clip, clip]: a rare outlier (a tipped cube) stays a strong but
+        finite input instead of dominating every layer it passes through."""
         scale, shift = self._scale_shift(feature)
-        return (x - shift) / scale
+        out = (x - shift) / scale
+        return out if clip is None else out.clamp(-clip, clip)
 
     def unnormalize(self, feature: str, x: torch.Tensor) -> torch.Tensor:
         scale, shift = self._scale_shift(feature)

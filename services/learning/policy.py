@@ -91,6 +91,8 @@ class FlowPolicy(LearnedModel, ChunkPolicy):
         x0 = self.initial_noise(len(cond), self.chunk_shape, noise)
         normalized = self.head.sample(x0, cond, self.config.num_inference_steps)
         actions = self.normalizer.unnormalize(ACTION, normalized.view(len(cond), *self.chunk_shape))
+        if self.config.clip_actions:
+            actions = self.normalizer.clip_to_range(ACTION, actions)
         return actions.numpy()
 
     def sample_batch(self, observations: Sequence[Observation], noise: np.ndarray | None = None) -> np.ndarray:

@@ -69,3 +69,15 @@ def test_source_weights_reach_the_trainer(tmp_path):
     result = train(merged, config, tmp_path, model_config=small_config(), stats=stats_from_windows(repairs))
     assert all(np.isfinite(loss) for _, loss in result.losses)
     assert load_checkpoint(result.checkpoint_path).checkpoint_meta["train_config"]["source_weights"] == [[0, 0.0]]
+
+
+def test_ema_weights_are_what_gets_saved(tmp_path):
+    windows = make_windows(32)
+    plain = train(windows, quick_train_config(steps=10), tmp_path / "plain", model_config=small_config())
+    averaged = train(windows, quick_train_config(steps=10, ema_decay=0.9), tmp_path / "ema", model_config=small_config())
+    # Same seed, same batches: only the averaging differs, and the checkpoint holds the average.
+    assert plain.losses == averaged.losses
+    weight = "head.out.weight"
+    assert not torch.equal(plain.model.state_dict()[weight], averaged.model.state_dict()[weight])
+    saved = load_checkpoint(averaged.checkpoint_path).state_dict()[weight]
+    assert torch.equal(saved, averaged.model.state_dict()[weight])

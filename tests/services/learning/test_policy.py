@@ -110,3 +110,14 @@ def test_skill_library_binds_descriptions():
     assert library.for_skill("open").spec == library.spec
     with pytest.raises(KeyError, match="unknown skill"):
         library.for_skill("sweep")
+
+
+def test_sampled_actions_stay_inside_the_demonstrated_range():
+    windows = make_windows(64)
+    policy = _policy(windows=windows)
+    wild = np.full((HORIZON, 7), 50.0, np.float32)  # far outside anything the flow was trained from
+    chunk = policy.sample(observation_of(windows, 0), wild)
+    low, high = windows.arrays["action"].reshape(-1, 7).min(0), windows.arrays["action"].reshape(-1, 7).max(0)
+    assert np.all(chunk >= low - 1e-6) and np.all(chunk <= high + 1e-6)
+    unclipped = _policy(small_config(clip_actions=False), windows).sample(observation_of(windows, 0), wild)
+    assert np.any(unclipped > high + 1e-3)
