@@ -104,6 +104,38 @@ services:
       timeout: 5s
       retries: 3
 
+  judge:
+    <<: *skillshot-service
+    command: ["judge", "--instance", "0"]
+    environment:
+      <<: *skillshot-env
+      SKILLSHOT_BACKEND: ${SKILLSHOT_JUDGE_BACKEND:-sim-truth}
+      SKILLSHOT_MODEL: ${SKILLSHOT_JUDGE_MODEL:-}
+      SKILLSHOT_BASE_URL: ${SKILLSHOT_JUDGE_BASE_URL:-}
+      OPENAI_API_KEY: ${OPENAI_API_KEY:-}
+      GEMINI_API_KEY: ${GEMINI_API_KEY:-}
+    healthcheck:
+      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "judge/0"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
+  trainer:
+    <<: *skillshot-service
+    command: ["trainer", "--instance", "0"]
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+    healthcheck:
+      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "trainer/0"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
   recorder:
     <<: *skillshot-service
     command: ["recorder", "--instance", "0"]

@@ -26,6 +26,10 @@ SERVICES: dict[str, ServiceEntry] = {
     "skills": ServiceEntry("services.skills", "skill library server: one key per skill", gpu=True),
     "value": ServiceEntry("services.value", "value critic: V(observation, chunk) decides when to shoot",
                           args=("--task", "stack3"), gpu=True),
+    "judge": ServiceEntry("services.judge", "judge: select the stage/skill to repair, verify repairs, check "
+                          "completion (sim-truth, OpenAI-compatible or Gemini backend)"),
+    "trainer": ServiceEntry("services.trainer", "trains / fine-tunes models on request; announces checkpoints",
+                            gpu=True),
     "recorder": ServiceEntry("services.recorder", "writes every episode of the run to LeRobot v3 datasets; Rerun"),
 }
 

@@ -1,0 +1,116 @@
+"""A training job: what to train, on which data mix, from which parent. JSON in, checkpoint out.
+
+The same :class:`TrainJob` runs from ``skillshot train`` and from a ``train`` request to the
+trainer service, so both paths train identically. Dimensions of a fresh model (proprio,
+object state, cameras, image size) are read off the data; ``model`` overrides the rest of
+its config (``obs_mode``, widths, ...).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+from services.trainer.data import DataPart, policy_windows, value_training_windows
+
+KINDS = ("policy", "skill", "value")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainJob:
+    """Everything a training run needs; validated on construction."""
+
+    kind: str  # "policy", "skill" or "value"
+    data: tuple[DataPart, ...]  # the mix, e.g. D_0 (all) + R_0..R_k (repairs)
+    out: str  # checkpoint root directory
+    parent: str | None = None  # fine-tune from this checkpoint (keeps its config and stats)
+    model: dict[str, Any] = dataclasses.field(default_factory=dict)  # ModelConfig overrides (fresh models)
+    train: dict[str, Any] = dataclasses.field(default_factory=dict)  # TrainConfig fields (steps, lr, seed...)
+    skills: dict[str, str] = dataclasses.field(default_factory=dict)  # skill name -> description (kind skill)
+    announce: str = ""  # model name to announce the checkpoint under, e.g. policy/stack3
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind {self.kind!r} must be one of {KINDS}")
+        if not self.data:
+            raise ValueError("a training job needs at least one dataset")
+        for part in self.data:
+            if not (Path(part.path) / "meta" / "info.json").exists():
+                raise ValueError(f"dataset {part.path!r} does not exist (no meta/info.json)")
+        if self.parent is not None and self.model:
+            raise ValueError("fine-tuning keeps the parent's model config: do not give model overrides too")
+        if self.kind == "skill" and self.parent is None and not self.skills:
+            raise ValueError("a fresh skill library needs its skills (name -> description)")
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["data"] = [dataclasses.asdict(p) for p in self.data]
+        return out
+
+    @classmethod
+    def from_dict(cls, raw: dict[str, Any]) -> TrainJob:
+        unknown = sorted(set(raw) - {f.name for f in dataclasses.fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown train-job field(s) {unknown}")
+        data = tuple(DataPart(**{**p, "kinds": tuple(p.get("kinds", ()))}) for p in raw.get("data", ()))
+        return cls(**{**raw, "data": data})
+
+
+def _fresh_config(job: TrainJob, reader: Any) -> Any:
+    from services.learning import ModelConfig, ValueModelConfig
+
+    features = reader.features
+    cameras = tuple(sorted(k.removeprefix("observation.images.") for k in features
+                           if k.startswith("observation.images.")))
+    dims: dict[str, Any] = {"proprio_dim": features["observation.state"]["shape"][0],
+                            "objects_dim": features["observation.environment_state"]["shape"][0]}
+    if cameras:
+        dims["cameras"] = cameras
+        dims["image_size"] = tuple(features[f"observation.images.{cameras[0]}"]["shape"][:2])
+    config_cls = ValueModelConfig if job.kind == "value" else ModelConfig
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in job.model.items()}
+    return config_cls(**{**dims, **overrides})
+
+
+def _uses_images(job: TrainJob) -> bool:
+    if job.parent is not None:
+        from services.learning.checkpoint import read_metadata
+
+        return read_metadata(job.parent)["model_config"].get("obs_mode", "state") != "state"
+    return job.model.get("obs_mode", "state") != "state"
+
+
+def data_hash(job: TrainJob) -> str:
+    """Identifies the data mix: each dataset's info.json (totals change as episodes are added)."""
+    digest = hashlib.sha256()
+    for part in job.data:
+        digest.update(json.dumps(dataclasses.asdict(part), sort_keys=True).encode())
+        digest.update((Path(part.path) / "meta" / "info.json").read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def run(job: TrainJob):
+    """Train; returns services.learning's TrainResult (checkpoint path, id, losses, model)."""
+    from services.learning import TrainConfig, train
+    from services.learning.checkpoint import read_metadata
+
+    horizon = 16
+    if job.parent is not None:
+        horizon = int(read_metadata(job.parent)["model_config"].get("horizon", 16))
+    elif "horizon" in job.model:
+        horizon = int(job.model["horizon"])
+    images = _uses_images(job)
+    if job.kind == "value":
+        windows, reader = value_training_windows(job.data, horizon, images)
+    else:
+        windows, reader = policy_windows(job.data, horizon, images)
+    config = TrainConfig(**{k: tuple(tuple(x) for x in v) if k == "source_weights" else v
+                            for k, v in job.train.items()})
+    fresh = None if job.parent is not None else _fresh_config(job, reader)
+    extra = {"skills": job.skills} if job.kind == "skill" and job.skills else None
+    return train(windows, config, job.out, kind=job.kind, model_config=fresh, parent=job.parent,
+                 stats=None if job.parent is not None else reader.stats, model_extra=extra,
+                 dataset_ids=[p.path for p in job.data], dataset_hash=data_hash(job))
