@@ -136,6 +136,15 @@ services:
       timeout: 5s
       retries: 3
 
+  shooter:
+    <<: *skillshot-service
+    command: ["shooter", "--task", "stack3", "--instance", "r0"]
+    healthcheck:
+      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "shooter/r0"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
   recorder:
     <<: *skillshot-service
     command: ["recorder", "--instance", "0"]

@@ -30,6 +30,8 @@ SERVICES: dict[str, ServiceEntry] = {
                           "completion (sim-truth, OpenAI-compatible or Gemini backend)"),
     "trainer": ServiceEntry("services.trainer", "trains / fine-tunes models on request; announces checkpoints",
                             gpu=True),
+    "shooter": ServiceEntry("services.shooter", "runs rollouts: policy acts, the critic triggers skill trials, "
+                            "the judge verifies", args=("--task", "stack3"), instance="r0"),
     "recorder": ServiceEntry("services.recorder", "writes every episode of the run to LeRobot v3 datasets; Rerun"),
 }
 

@@ -32,6 +32,7 @@ log = logging.getLogger("skillshot.shooter")
 
 STATUSES = ("complete", "incomplete", "discarded", "failed-infrastructure")
 EventSink = Callable[[str, int, int, dict[str, Any]], None]  # (kind, episode, step, data)
+AUDITED_EVENTS = ("select", "verify", "complete")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +46,8 @@ class ShootingParams:
     max_retries: int = 3  # retries per rollout before it is discarded
     shoot: bool = True  # False: the policy alone (plain rollouts, evaluation)
     complete_check_every: int = 0  # ask the judge "complete?" every N policy chunks (0: only at the end)
+    # Record the sim's ground truth beside each judge decision (for the audit only: no decision reads it).
+    audit: bool = False
 
     def __post_init__(self) -> None:
         for name in ("n_exec", "consecutive_ok", "max_skill_actions"):
@@ -129,6 +132,10 @@ class ShootingLoop:
                                            skills=self._skill_list, cameras=ro.obs.cameras, stage=stage, skill=skill))
 
     def _event(self, event_kind: str, ro: _Rollout, **data: Any) -> None:
+        if self.params.audit and event_kind in AUDITED_EVENTS:
+            truth = self.robot.state()
+            data["truth"] = {"stage_index": truth["stage_index"], "predicates": truth["stage_predicates"],
+                             "success": truth["success"]}
         self.emit(event_kind, ro.episode, ro.step, data)
 
     def _execute(self, ro: _Rollout, actions: np.ndarray, source: str, value: float | None,

@@ -161,3 +161,12 @@ def test_evaluation_mode_uses_no_critic_or_skills(robot):
     loop = ShootingLoop(robot, Hold(robot), None, None, ScriptedJudge(), ShootingParams(shoot=False),
                         lambda *e: events.append(e), instruction="stack", stages=STAGES)
     assert loop.run(seed=0, kind="eval").status == "complete"
+
+
+def test_audit_records_ground_truth_beside_each_judge_decision(robot):
+    loop, events = make_loop(robot, ScriptedCritic([-0.4]), ScriptedJudge(verify=[True]), consecutive_ok=1,
+                             audit=True)
+    loop.run(seed=0)
+    audited = {kind: data["truth"] for kind, _, data in events if "truth" in data}
+    assert set(audited) == {"select", "verify", "complete"}
+    assert audited["select"]["stage_index"] == 0 and audited["complete"]["success"] is False
