@@ -188,6 +188,9 @@ class TrainConfig(JsonConfig):
     log_every: int = 50
     # Show a tqdm progress bar with the running loss.
     progress: bool = True
+    # Copy a dataset without a get_batch fast path into memory before training when its windows hold no
+    # camera images (state windows are small; fetching 256 windows one by one costs as much as a step).
+    materialize_state_windows: bool = True
     # Per-source sampling weights (Sirius-style), as (source id, weight) pairs; sources not listed keep 1.0.
     # They multiply the dataset's own per-window weights (a merge's shares), uniform if it has none.
     source_weights: tuple[tuple[int, float], ...] = field(default_factory=tuple)

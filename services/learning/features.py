@@ -148,6 +148,14 @@ class ArrayWindows:
         return batch
 
     @classmethod
+    def from_windows(cls, windows: Sequence[Mapping[str, Any]]) -> ArrayWindows:
+        """Copy any window dataset (e.g. ``shared.dataset``'s) into memory: one pass instead of one Python
+        dict per window per batch. Meant for state windows; camera windows are ~55 KB each."""
+        batch = collate([windows[i] for i in range(len(windows))])
+        tasks = batch.pop(TASK)
+        return cls({k: v for k, v in batch.items() if isinstance(v, np.ndarray)}, tasks)
+
+    @classmethod
     def concatenate(cls, parts: Sequence[ArrayWindows]) -> ArrayWindows:
         """Merge datasets (e.g. D_0 with repair rounds R_k); every part must have the same features."""
         keys = set(parts[0].arrays)

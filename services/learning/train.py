@@ -163,10 +163,13 @@ def train(dataset: WindowDataset, config: TrainConfig, out_dir: Path | str, *, k
     else:
         raise ValueError("give a model_config (from scratch) or a parent checkpoint (fine-tune)")
 
+    # Weights before the in-memory copy: they may come from a merge's shares, which the copy does not keep.
+    weights = window_weights(dataset, config)
+    dataset = _materialized(dataset, config)
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
     try:
-        losses, samples_per_second = _optimise(model, dataset, config)
+        losses, samples_per_second = _optimise(model, dataset, weights, config)
     finally:
         torch.set_num_threads(previous_threads)
     info = CheckpointInfo(step=start_step + config.steps, losses=losses, dataset_ids=dataset_ids,
@@ -177,13 +180,25 @@ def train(dataset: WindowDataset, config: TrainConfig, out_dir: Path | str, *, k
                        samples_per_second=samples_per_second)
 
 
-def _optimise(model: LearnedModel, dataset: WindowDataset, config: TrainConfig) -> tuple[list[tuple[int, float]], float]:
+def _has_images(window: Mapping[str, Any]) -> bool:
+    return any(isinstance(v, np.ndarray) and v.dtype == np.uint8 and v.ndim == 3 for v in window.values())
+
+
+def _materialized(dataset: WindowDataset, config: TrainConfig) -> WindowDataset:
+    if (config.materialize_state_windows and getattr(dataset, "get_batch", None) is None
+            and not _has_images(dataset[0])):
+        return ArrayWindows.from_windows(dataset)
+    return dataset
+
+
+def _optimise(model: LearnedModel, dataset: WindowDataset, weights: np.ndarray,
+              config: TrainConfig) -> tuple[list[tuple[int, float]], float]:
     rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
+    sampler = WindowSampler(weights, rng)
     tasks = getattr(dataset, "tasks", None)
     if tasks is not None:  # embed every instruction in one encoder call rather than batch by batch
         model.text_table.lookup(sorted(set(np.asarray(tasks).tolist())))
-    sampler = WindowSampler(window_weights(dataset, config), rng)
     fetch = _batch_fetcher(dataset)
 
     decay = [p for p in model.parameters() if p.ndim >= 2]

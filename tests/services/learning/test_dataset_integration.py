@@ -8,6 +8,7 @@ from learning_helpers import quick_train_config, small_config
 
 from services.learning import load_checkpoint, train
 from services.learning.features import ACTION, OBJECTS, STATE
+from services.learning.train import window_weights
 from shared.dataset import DatasetReader, DatasetWriter
 
 SIZE = 96
@@ -58,3 +59,16 @@ def test_rgb_policy_trains_on_decoded_camera_windows(dataset_root, tmp_path):
     result = train(windows, quick_train_config(steps=2, batch_size=4), tmp_path, model_config=config,
                    stats=reader.stats)
     assert np.isfinite(result.losses[-1][1])
+
+
+def test_merge_shares_and_source_weights_combine(dataset_root, tmp_path):
+    merged = DatasetReader.merge([dataset_root, dataset_root], weights=[3.0, 1.0]).windows(horizon=16, images=False)
+    sources = np.array([source for source, _, _ in merged.window_index()])
+    weights = window_weights(merged, quick_train_config())
+    assert weights[sources == 0].sum() / weights.sum() == pytest.approx(0.75)
+    sirius = window_weights(merged, quick_train_config(source_weights=((1, 3.0),)))
+    assert sirius[sources == 0].sum() / sirius.sum() == pytest.approx(0.5)
+    # State windows are copied into memory once, which also lets the run fingerprint its data.
+    result = train(merged, quick_train_config(steps=2, batch_size=8), tmp_path, model_config=small_config(),
+                   stats=DatasetReader(dataset_root).stats)
+    assert load_checkpoint(result.checkpoint_path).checkpoint_meta["dataset"]["hash"] is not None
