@@ -39,7 +39,7 @@ from sim.spec import CAMERA_NAMES, DEFAULT_RESOLUTION  # noqa: E402
 
 DEMO_STEPS = 300
 TRAJECTORY_STEPS = 150
-REPEATS = 7
+REPEATS = 9
 RENDER_FRAMES = 60
 LOCKSTEP_HOOK = "services.sim.bench:lockstep_steps_per_second"
 
@@ -122,15 +122,19 @@ def render_fps(task: str) -> dict[str, float]:
     return fps
 
 
-def demo_seconds(task: str, steps: int = DEMO_STEPS) -> float:
-    """Wall time to generate and write ``steps`` expert frames with two 96 x 96 cameras."""
+def demo_seconds(task: str, steps: int = DEMO_STEPS) -> tuple[float, float]:
+    """(wall, CPU) seconds to generate and write ``steps`` expert frames with two 96 x 96 cameras.
+
+    CPU time covers all of this process's threads (the software renderer's and encoder's too), so
+    it can exceed wall time; unlike wall time it barely moves when other jobs share the machine.
+    """
     from shared.dataset import DatasetWriter
     from sim.features import build_features, frame_from
 
     env = Env(task, cameras=CAMERA_NAMES, resolution=96)
     with tempfile.TemporaryDirectory() as tmp:
         writer = DatasetWriter.create(Path(tmp) / "ds", fps=10, features=build_features(env.task, env.cameras, (96, 96)))
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         written, seed = 0, 0
         while written < steps:
             writer.begin_episode(task=env.task.instruction, kind="demo")
@@ -145,10 +149,10 @@ def demo_seconds(task: str, steps: int = DEMO_STEPS) -> float:
             written += min(len(frames), steps - written)
             writer.commit_episode(outcome={"success": outcome["success"], "progress": outcome["progress"]})
             seed += 1
-        elapsed = time.perf_counter() - start
+        elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
         writer.close()
     env.close()
-    return elapsed
+    return elapsed, cpu
 
 
 def lockstep_hook(task: str) -> float | None:
@@ -173,23 +177,25 @@ def main(argv: list[str] | None = None) -> int:
         actions = expert_actions(env, seed=0, steps=steps)
         substeps = steps * env.physics.substeps
         segments = record_segments(env, 0, actions)
+        time_raw_mj_step(env, 0, segments), time_env_step(env, 0, actions)  # warm caches before timing
         raw, stepped = _best_pair(lambda env=env, segments=segments: time_raw_mj_step(env, 0, segments),
                                   lambda env=env, actions=actions: time_env_step(env, 0, actions), repeats)
         fps = render_fps(task)
-        demo = demo_seconds(task, DEMO_STEPS // 3 if args.quick else DEMO_STEPS) * (3 if args.quick else 1)
+        scale = 3 if args.quick else 1
+        demo = tuple(x * scale for x in demo_seconds(task, DEMO_STEPS // scale))
         bus = lockstep_hook(task)
         rows.append((task, env.physics.substeps, substeps / raw, substeps / stepped, raw / stepped, fps, demo, bus,
                      steps / stepped))
         env.close()
     print("\n| scene | substeps/step | raw mj_step (steps/s) | Env.step (substeps/s) | Env/raw (>= 0.8) "
-          "| Env.step (control steps/s) | render front (fps) | render wrist (fps) | 300-step demo, 2x96² (s, <= 20) "
+          "| Env.step (control steps/s) | render front (fps) | render wrist (fps) | 300-step demo, 2x96² wall / CPU (s, <= 20) "
           "| lock-step bus (steps/s) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for task, sub, raw_rate, env_rate, ratio, fps, demo, bus, ctrl_rate in rows:
         bus_text = f"{bus:.0f}" if bus is not None else "n/a (services.sim hook absent)"
         print(f"| {task} | {sub} | {raw_rate:,.0f} | {env_rate:,.0f} | {ratio:.2f} | {ctrl_rate:,.0f} "
-              f"| {fps['front']:.0f} | {fps['wrist']:.0f} | {demo:.1f} | {bus_text} |")
-    ok = all(r[4] >= 0.8 and r[6] <= 20.0 for r in rows)
+              f"| {fps['front']:.0f} | {fps['wrist']:.0f} | {demo[0]:.1f} / {demo[1]:.1f} | {bus_text} |")
+    ok = all(r[4] >= 0.8 and r[6][0] <= 20.0 for r in rows)
     print(f"\ntargets {'met' if ok else 'NOT met'}: Env/raw >= 0.8, 300-step two-camera demo <= 20 s")
     return 0
 

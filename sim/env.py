@@ -140,7 +140,11 @@ class Env(gymnasium.Env):
     def proprio(self) -> np.ndarray:
         p = self.physics
         left, right = p.any_pad_contact()
-        return np.concatenate([p.ee_pos(), p.ee_rotvec(), [p.width(), float(left), float(right)]]).astype(np.float32)
+        out = np.empty(PROPRIO_DIM, dtype=np.float32)
+        out[0:3] = p.data.site_xpos[p.tcp_site]
+        out[3:6] = p.ee_rotvec()
+        out[6:] = (p.width(), left, right)
+        return out
 
     def observation(self) -> dict[str, Any]:
         render = self._renderer is not None and self._cameras_on

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -10,7 +12,7 @@ def quat_to_rotvec(quat: np.ndarray) -> np.ndarray:
     w, xyz = float(quat[0]), np.asarray(quat[1:4], dtype=np.float64)
     if w < 0.0:  # pick the representative with angle <= pi
         w, xyz = -w, -xyz
-    s = float(np.linalg.norm(xyz))
+    s = math.sqrt(xyz @ xyz)
     if s < 1e-12:
         return 2.0 * xyz  # small-angle limit
     return xyz * (2.0 * np.arctan2(s, w) / s)
@@ -19,7 +21,7 @@ def quat_to_rotvec(quat: np.ndarray) -> np.ndarray:
 def rotvec_to_quat(rotvec: np.ndarray) -> np.ndarray:
     """Unit wxyz quaternion of a rotation vector."""
     rotvec = np.asarray(rotvec, dtype=np.float64)
-    angle = float(np.linalg.norm(rotvec))
+    angle = math.sqrt(rotvec @ rotvec)
     if angle < 1e-12:
         return np.array([1.0, *(0.5 * rotvec)])
     half = 0.5 * angle

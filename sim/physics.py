@@ -6,6 +6,7 @@ the name -> id look-ups happen once at construction and the per-step cost stays 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import mujoco
@@ -166,7 +167,7 @@ class Physics:
         p0 = d.mocap_pos[self.mocap_id].copy()
         q0 = d.mocap_quat[self.mocap_id].copy()
         delta = np.asarray(pos, dtype=np.float64) - p0
-        dist = float(np.linalg.norm(delta))
+        dist = math.sqrt(delta @ delta)
         max_dist = MAX_LINEAR_SPEED * self.control_dt
         if dist > max_dist:
             delta *= max_dist / dist
@@ -184,7 +185,7 @@ class Physics:
             # Bounded tracking error, as in a compliant arm controller: a blocked gripper pushes with
             # bounded force instead of winding the weld up until it tunnels through the obstacle.
             lead = target - ee
-            lead_norm = float(np.sqrt(lead @ lead))
+            lead_norm = math.sqrt(lead @ lead)
             if lead_norm > MAX_TRACKING_LEAD:
                 target = ee + lead * (MAX_TRACKING_LEAD / lead_norm)
             d.mocap_pos[self.mocap_id] = target

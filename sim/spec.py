@@ -39,6 +39,10 @@ MAX_WIDTH = 0.08  # finger pads fully open, metres
 ACTION_LOW = np.concatenate([WORKSPACE_LOW, np.full(3, -MAX_ROTVEC_ANGLE), [0.0]]).astype(np.float32)
 ACTION_HIGH = np.concatenate([WORKSPACE_HIGH, np.full(3, MAX_ROTVEC_ANGLE), [MAX_WIDTH]]).astype(np.float32)
 
+# A float32 round-trip must not turn an in-range float64 bound into an out-of-range one.
+_LOW_TOL = ACTION_LOW.astype(np.float64) - 1e-6
+_HIGH_TOL = ACTION_HIGH.astype(np.float64) + 1e-6
+
 MAX_LINEAR_SPEED = 0.6  # m/s the EE target may move; keeps a 10 Hz absolute target from teleporting
 MAX_ANGULAR_SPEED = 4.0  # rad/s
 
@@ -65,15 +69,16 @@ def validate_action(action: object) -> np.ndarray:
         array = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as err:
         raise ValueError(f"action must be numeric, got {type(action).__name__}: {err}") from None
+    # fast path (every step of every rollout): one combined check, errors explained below
+    if array.shape == (ACTION_DIM,) and bool(((array >= _LOW_TOL) & (array <= _HIGH_TOL)).all()):
+        return np.clip(array, ACTION_LOW, ACTION_HIGH).astype(np.float32)
     if array.shape != (ACTION_DIM,):
         raise ValueError(f"action must have shape ({ACTION_DIM},) {list(ACTION_NAMES)}, got shape {array.shape}")
     bad = ~np.isfinite(array)
     if bad.any():
         names = [ACTION_NAMES[i] for i in np.flatnonzero(bad)]
         raise ValueError(f"action has non-finite entries (NaN/inf) in {names}: {array.tolist()}")
-    # A float32 round-trip must not turn an in-range float64 bound into an out-of-range one.
-    eps = 1e-6
-    out = (array < ACTION_LOW - eps) | (array > ACTION_HIGH + eps)
+    out = (array < _LOW_TOL) | (array > _HIGH_TOL)
     if out.any():
         parts = [
             f"{ACTION_NAMES[i]}={array[i]:.4g} not in [{ACTION_LOW[i]:.4g}, {ACTION_HIGH[i]:.4g}]"

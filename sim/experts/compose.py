@@ -49,6 +49,11 @@ class TaskExpert:
         self._finish_steps = 0
         self._regressed_steps = 0
 
+    @classmethod
+    def for_env(cls, env, rng: np.random.Generator) -> TaskExpert:
+        """The full-task expert of an ``Env``, reading the current stage from its monitor."""
+        return cls(env.task, lambda: env.monitor.stage_index, rng)
+
     def act(self) -> np.ndarray:
         index = min(self._stage_index(), len(self.task.stages) - 1)  # all done: the last one retreats
         # an earlier stage undone for a step or two (a jolt) is not worth abandoning the current one

@@ -37,7 +37,7 @@ REACH_STAGE_STEP_FACTOR = 1.0  # fraction of the episode limit the full-task exp
 
 def reach_stage(env, stage_index: int, rng: np.random.Generator) -> bool:
     """Run the full-task expert until ``stage_index`` is the current stage; False if it never got there."""
-    expert = TaskExpert(env.task, lambda: env.monitor.stage_index, rng)
+    expert = TaskExpert.for_env(env, rng)
     for _ in range(int(env.max_steps * REACH_STAGE_STEP_FACTOR)):
         if env.monitor.stage_index >= stage_index:
             return env.monitor.stage_index == stage_index

@@ -31,7 +31,7 @@ def _outcome(env, start_step: int, **extra: Any) -> dict[str, Any]:
 def run_task_demo(env, seed: int, on_frame: FrameCallback | None = None) -> dict[str, Any]:
     """Full-task expert demonstration from ``env.reset(seed=seed)`` until success or the time limit."""
     obs, _ = env.reset(seed=seed)
-    expert = TaskExpert(env.task, lambda: env.monitor.stage_index, np.random.default_rng([seed, 0xDE40]))
+    expert = TaskExpert.for_env(env, np.random.default_rng([seed, 0xDE40]))
     settle = 0
     while env.step_count < env.max_steps and settle <= SETTLE_STEPS_AFTER_SUCCESS:
         action = expert.act()

@@ -62,6 +62,7 @@ class Task(ABC):
     def __init__(self) -> None:
         self.physics: Physics | None = None
         self.tracker: dict[str, Any] = {}
+        self._body_ids: dict[str, int] = {}
 
     # ------------------------------------------------------------ scene
     @abstractmethod
@@ -156,7 +157,11 @@ class Task(ABC):
         """Hook for task-specific tracker fields."""
 
     def detect_failures(self, step: int, task_done: bool = False) -> list[dict[str, Any]]:
-        """New failure events at control step ``step``; an idle gripper after success is no stall."""
+        """New failure events at control step ``step``; an idle gripper after success is no stall.
+
+        Called right after ``stage_predicates`` on the same state, so a task may reuse what that
+        call computed.
+        """
         events = self._common_failures(step, task_done)
         events += self.task_failures(step)
         return events
@@ -197,10 +202,11 @@ class Task(ABC):
     # ------------------------------------------------------------ helpers for subclasses and experts
     def body(self, name: str) -> int:
         """Cached body id (the dict look-up is far cheaper than MuJoCo's named access)."""
-        ids = self.__dict__.setdefault("_body_ids", {})
-        if name not in ids:
-            ids[name] = self.physics.body_id(name)
-        return ids[name]
+        try:
+            return self._body_ids[name]
+        except KeyError:
+            self._body_ids[name] = self.physics.body_id(name)
+            return self._body_ids[name]
 
     def object_position(self, name: str) -> np.ndarray:
         return self.physics.data.xpos[self.body(name)]

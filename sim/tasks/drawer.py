@@ -7,6 +7,7 @@ cylinder lying flat on the table to one side of the drawer.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -246,9 +247,10 @@ class Drawer(Task):
         tr["tape_upright"] = upright
         opening = self.opening()
         # contact with a round bar chatters, so "pushing" is being at the handle and straining
-        at_drawer = np.linalg.norm(p.ee_pos() - self.handle_position()) < JAM_REACH or p.gripper_touching(
+        ee = p.data.site_xpos[p.tcp_site]
+        at_drawer = math.dist(ee, p.data.site_xpos[self._handle_site]) < JAM_REACH or p.gripper_touching(
             self.group["drawer"])
-        strain = np.linalg.norm(p.data.mocap_pos[p.mocap_id] - p.ee_pos())
+        strain = math.dist(p.data.mocap_pos[p.mocap_id], ee)
         stuck = abs(float(p.data.qvel[self._drawer_qvel])) < 0.003
         if at_drawer and stuck and strain > JAM_STRAIN and CLOSED_THRESHOLD < opening < DRAWER_TRAVEL - 0.005:
             tr["jam_steps"] += 1

@@ -91,6 +91,7 @@ class Stack3(Task):
     def stage_predicates(self) -> list[bool]:
         red_on_green = self.on_top("red", "green")
         blue_on_red = self.on_top("blue", "red")
+        self._stacked_now = {"red": red_on_green, "blue": blue_on_red}  # reused by task_failures
         # a pick stays achieved once its cube has been placed, so predicates stay cumulative
         return [red_on_green or self.picked("red"), red_on_green, blue_on_red or self.picked("blue"), blue_on_red]
 
@@ -116,7 +117,7 @@ class Stack3(Task):
         events = []
         stacked = self.tracker["stacked"]
         for upper, lower in self.stack_pairs:
-            now = self.on_top(upper, lower)
+            now = self._stacked_now[upper]
             if stacked[upper] and not now and not self.physics.is_grasped(self.group[upper]):
                 events.append(
                     failure_event("knocked_over", step, self.physics.data.time, f"{upper} fell off {lower}")

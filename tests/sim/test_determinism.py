@@ -10,7 +10,7 @@ from sim.experts.compose import TaskExpert
 
 def _expert_actions(env, seed: int, steps: int) -> list[np.ndarray]:
     env.reset(seed=seed)
-    expert = TaskExpert(env.task, lambda: env.monitor.stage_index, np.random.default_rng(seed))
+    expert = TaskExpert.for_env(env, np.random.default_rng(seed))
     actions = []
     for _ in range(steps):
         actions.append(expert.act())
