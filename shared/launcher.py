@@ -19,6 +19,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from shared.bus import DEFAULT_ROUTER_PORT, Bus, BusConfig
 from shared.messages import Command, Reply
@@ -38,36 +39,51 @@ class Launched:
     tail: deque = field(default_factory=lambda: deque(maxlen=20))
 
 
-def _pump_logs(child: Launched, width: int) -> None:
+def _pump_logs(child: Launched, width: int, log_dir: Path | None) -> None:
     assert child.process.stdout is not None
-    for line in child.process.stdout:
-        child.tail.append(line.rstrip())
-        sys.stdout.write(f"{child.name:>{width}} | {line}")
-        sys.stdout.flush()
+    sink = open(log_dir / f"{child.name}.log", "a") if log_dir else None  # noqa: SIM115 - closed below
+    try:
+        for line in child.process.stdout:
+            child.tail.append(line.rstrip())
+            if sink is not None:
+                sink.write(line)
+                sink.flush()
+            else:
+                sys.stdout.write(f"{child.name:>{width}} | {line}")
+                sys.stdout.flush()
+    finally:
+        if sink is not None:
+            sink.close()
 
 
-def _command(name: str, run_id: str, router: str, host: str) -> list[str]:
+def _command(name: str, run_id: str, router: str, host: str, extra: list[str]) -> list[str]:
     entry = SERVICES[name]
     cmd = [sys.executable, "-m", entry.module, "--run-id", run_id, "--instance", entry.instance]
     if name == ROUTER:
         cmd += ["--listen", router]
     else:
         cmd += ["--connect", router, "--listen", f"tcp/{host}:0"]
-    return cmd + list(entry.args)
+    return cmd + list(entry.args) + extra
 
 
 class Stack:
-    """The running children; :meth:`stop` ends them all (TERM, then KILL after a grace period)."""
+    """The running children; :meth:`stop` ends them all (TERM, then KILL after a grace period).
 
-    def __init__(self) -> None:
+    Logs go to stdout prefixed with the service name, or to ``<log_dir>/<name>.log``.
+    """
+
+    def __init__(self, log_dir: Path | None = None) -> None:
         self.children: list[Launched] = []
+        self.log_dir = log_dir
+        if log_dir is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
 
     def start(self, name: str, cmd: list[str], width: int) -> Launched:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                    env=env, start_new_session=True)
         child = Launched(name, SERVICES[name].instance, process)
-        threading.Thread(target=_pump_logs, args=(child, width), daemon=True).start()
+        threading.Thread(target=_pump_logs, args=(child, width, self.log_dir), daemon=True).start()
         self.children.append(child)
         return child
 
@@ -108,6 +124,47 @@ def _wait_live(bus: Bus, stack: Stack, expected: set[tuple[str, str]], timeout: 
         return expected - live
 
 
+class StackFailed(RuntimeError):
+    """A service of the stack exited or did not become live in time (the message names it)."""
+
+
+def launch(names: list[str], run_id: str, host: str = "127.0.0.1", port: int = DEFAULT_ROUTER_PORT,
+           extra_args: dict[str, list[str]] | None = None, timeout: float = 60.0,
+           log_dir: Path | None = None) -> tuple[Stack, Bus]:
+    """Start ``names`` (the router first if listed) and wait until all are live.
+
+    Returns the stack and a Bus joined to it; the caller stops both. Raises :class:`StackFailed`
+    naming the services that failed, after stopping what was started.
+    """
+    unknown = [n for n in names if n not in SERVICES]
+    if unknown:
+        raise ValueError(f"unknown service(s) {unknown}; known: {list(SERVICES)}")
+    router = f"tcp/{host}:{port}"
+    width = max(len(n) for n in names)
+    extra_args = extra_args or {}
+    stack = Stack(log_dir)
+    bus = None
+    try:
+        if ROUTER in names:
+            stack.start(ROUTER, _command(ROUTER, run_id, router, host, extra_args.get(ROUTER, [])), width)
+        bus = Bus(BusConfig(mode="peer", connect=(router,), listen=(f"tcp/{host}:0",)), run_id)
+        for name in names:
+            if name != ROUTER:
+                stack.start(name, _command(name, run_id, router, host, extra_args.get(name, [])), width)
+        expected = {(n, SERVICES[n].instance) for n in names}
+        missing = _wait_live(bus, stack, expected, timeout)
+        if missing or stack.exited():
+            _report_failure(stack, missing, timeout)
+            failed = sorted({c.name for c in stack.exited()} | {role for role, _ in missing})
+            raise StackFailed(f"service(s) failed to start: {', '.join(failed)}")
+        return stack, bus
+    except BaseException:
+        if bus is not None:
+            bus.close()
+        stack.stop()
+        raise
+
+
 def _report_failure(stack: Stack, missing: set[tuple[str, str]], timeout: float) -> None:
     for child in stack.children:
         code = child.process.poll()
@@ -137,40 +194,34 @@ def up(argv: list[str]) -> int:
     unknown = [n for n in names if n not in SERVICES]
     if unknown:
         parser.error(f"unknown service(s) {unknown}; known: {list(SERVICES)}")
-    router = f"tcp/{args.host}:{args.port}"
-    width = max(len(n) for n in names)
-    stack = Stack()
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     started = time.monotonic()
     try:
-        if ROUTER in names:
-            stack.start(ROUTER, _command(ROUTER, args.run_id, router, args.host), width)
-        with Bus(BusConfig(mode="peer", connect=(router,), listen=(f"tcp/{args.host}:0",)), args.run_id) as bus:
-            for name in names:
-                if name != ROUTER:
-                    stack.start(name, _command(name, args.run_id, router, args.host), width)
-            expected = {(n, SERVICES[n].instance) for n in names}
-            missing = _wait_live(bus, stack, expected, args.timeout)
-            if missing or stack.exited():
-                _report_failure(stack, missing, args.timeout)
-                return 1
-            elapsed = time.monotonic() - started
-            print(f"\nskillshot up: all {len(names)} services live on run {args.run_id!r} in {elapsed:.2f} s "
-                  f"(router {router})")
-            _print_table(bus, sorted(expected))
-            if args.check:
-                return 0
-            print("Ctrl-C stops the stack.")
-            reported: set[str] = set()
-            while not stop.wait(0.5):
-                for child in stack.exited():
-                    if child.name not in reported:
-                        reported.add(child.name)
-                        print(f"\nWARNING: {child.name} exited with code {child.process.returncode}",
-                              file=sys.stderr)
-            return 0
+        stack, bus = launch(names, args.run_id, args.host, args.port, timeout=args.timeout)
+    except StackFailed:
+        return 1
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        elapsed = time.monotonic() - started
+        print(f"\nskillshot up: all {len(names)} services live on run {args.run_id!r} in {elapsed:.2f} s "
+              f"(router tcp/{args.host}:{args.port})")
+        _print_table(bus, sorted((n, SERVICES[n].instance) for n in names))
+        if args.check:
+            return 0
+        print("Ctrl-C stops the stack.")
+        reported: set[str] = set()
+        while not stop.wait(0.5):
+            for child in stack.exited():
+                if child.name not in reported:
+                    reported.add(child.name)
+                    print(f"\nWARNING: {child.name} exited with code {child.process.returncode}", file=sys.stderr)
+        return 0
+    finally:
+        bus.close()
         stack.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)

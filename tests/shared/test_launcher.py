@@ -39,7 +39,8 @@ def test_unknown_service_is_refused(run_id):
 
 
 def test_status_lists_live_services_of_a_running_stack(processes, run_id, port):
-    up = processes.start("-m", "shared.cli", "up", "--run-id", run_id, "--port", str(port))
+    up = processes.start("-m", "shared.cli", "up", "--run-id", run_id, "--port", str(port),
+                         "--services", "router,sim,recorder")
     processes.wait_for_line(up, "Ctrl-C stops the stack", timeout=60)
     result = skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}")
     assert result.returncode == 0, result.stdout + result.stderr
@@ -47,8 +48,8 @@ def test_status_lists_live_services_of_a_running_stack(processes, run_id, port):
     assert skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}",
                      "--require", "router/0").returncode == 0
     missing = skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}",
-                        "--require", "router/0", "--require", "judge/0")
-    assert missing.returncode == 1 and "judge/0" in missing.stdout
+                        "--require", "router/0", "--require", "teleporter/0")
+    assert missing.returncode == 1 and "teleporter/0" in missing.stdout
     up.send_signal(signal.SIGINT)
     assert up.wait(timeout=20) == 0
     time.sleep(0.2)
