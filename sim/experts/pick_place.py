@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from sim import geometry
-from sim.experts.base import Expert
+from sim.experts.base import Expert, Style
 from sim.spec import MAX_WIDTH
+from sim.tasks.base import Stage, Task
 
 HOVER_CLEARANCE = 0.07  # m above the object's top before the final descent
 CLOSE_SETTLE_STEPS = 3  # control steps the fingers get to close before the grasp is judged
@@ -87,9 +88,9 @@ class PickExpert(Expert):
 class PlaceExpert(Expert):
     """Re-grasp if needed -> carry over the support -> lower -> release -> retreat."""
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self._pick: PickExpert | None = None
+    def __init__(self, task: Task, stage: Stage, rng: np.random.Generator, style: Style | None = None) -> None:
+        super().__init__(task, stage, rng, style)
+        self._pick: PickExpert | None = None  # the re-grasp sub-controller, while one is running
 
     def plan(self) -> None:
         task, p = self.task, self.task.physics
@@ -113,8 +114,9 @@ class PlaceExpert(Expert):
         xy, support_top, yaw = task.place_goal(self.stage)
         offset = ee - obj  # where the object sits in the hand, so slips are compensated
         if yaw is not None:
-            yaw = geometry.nearest_equivalent(self.cmd_yaw + geometry.wrap_angle(yaw - task.object_yaw(target)),
-                                      self.cmd_yaw, task.yaw_period(target))
+            # turn the held object into line with the support, by the smallest equivalent rotation
+            turn = geometry.wrap_angle(yaw - task.object_yaw(target))
+            yaw = geometry.nearest_equivalent(self.cmd_yaw + turn, self.cmd_yaw, task.yaw_period(target))
         if self.phase == "carry":
             goal = np.array([xy[0] + offset[0], xy[1] + offset[1], task.travel_height()])
             goal[:2] += self.noise("carry", self.style.waypoint_noise, 2) * 0.3

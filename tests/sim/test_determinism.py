@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import msgpack
 import numpy as np
+import pytest
 
 from sim.experts.compose import TaskExpert
 
@@ -54,23 +54,12 @@ def test_snapshot_restore_replay_is_exact(state_env):
     assert state_env.privileged_state() == privileged
 
 
-def test_snapshot_round_trips_through_msgpack(state_env):
+def test_snapshot_round_trips_through_the_wire_codec(state_env):
+    """Snapshots are plain dicts of arrays and scalars: the bus's msgpack codec carries them."""
+    codec = pytest.importorskip("shared.codec")
     state_env.reset(seed=3)
     state_env.step(state_env.hold_action())
-    snap = state_env.snapshot()
-
-    def encode(obj):
-        if isinstance(obj, np.ndarray):
-            return {"__nd__": True, "dtype": str(obj.dtype), "shape": list(obj.shape), "data": obj.tobytes()}
-        raise TypeError(f"not serialisable: {type(obj)}")
-
-    def decode(obj):
-        if obj.get("__nd__"):
-            return np.frombuffer(obj["data"], dtype=obj["dtype"]).reshape(obj["shape"])
-        return obj
-
-    packed = msgpack.packb(snap, default=encode)
-    loaded = msgpack.unpackb(packed, object_hook=decode, strict_map_key=False)
+    loaded = codec.unpackb(codec.packb(state_env.snapshot()))
     expected = state_env.step(state_env.hold_action())[0]["state"]["objects"]
     state_env.restore(loaded)
     np.testing.assert_array_equal(state_env.step(state_env.hold_action())[0]["state"]["objects"], expected)
