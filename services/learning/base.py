@@ -78,6 +78,17 @@ class LearnedModel(nn.Module, ABC):
         self.normalizer.set_stats(stats)
 
     @property
+    def device(self) -> torch.device:
+        return self.normalizer.stats[next(iter(self.normalizer.stats))].mean.device
+
+    def tensor(self, value: Any, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """A batch array as a tensor on the model's device (read-only arrays, e.g. decoded off the wire, copied)."""
+        array = np.asarray(value)
+        if not array.flags.writeable:
+            array = array.copy()
+        return torch.as_tensor(array, dtype=dtype, device=self.device)
+
+    @property
     def spec(self) -> ObservationSpec:
         c = self.config
         cameras = {name: (*c.image_size, 3) for name in c.cameras} if c.uses_images else {}
@@ -100,12 +111,13 @@ class LearnedModel(nn.Module, ABC):
     def encode(self, batch: Mapping[str, Any], augment_rng: np.random.Generator | None = None) -> torch.Tensor:
         """Collated features -> ``[B, cond_dim]``. ``augment_rng`` turns on training-time image augmentation."""
         clip = self.config.state_clip or None
-        proprio = self.normalizer.normalize(STATE, _float_tensor(batch[STATE]), clip)
+        proprio = self.normalizer.normalize(STATE, self.tensor(batch[STATE]), clip)
         objects = None
         if self.config.uses_object_state:
-            objects = self.normalizer.normalize(OBJECTS, _float_tensor(batch[OBJECTS]), clip)
-        images = {name: torch.as_tensor(np.asarray(batch[image_key(name)])) for name in self.obs_encoder.cameras}
-        text = self.text_table.lookup(list(batch[TASK]))
+            objects = self.normalizer.normalize(OBJECTS, self.tensor(batch[OBJECTS]), clip)
+        images = {name: self.tensor(batch[image_key(name)], torch.uint8) for name in self.obs_encoder.cameras}
+        embeddings, index = self.text_table.lookup(list(batch[TASK]))
+        text = embeddings.to(self.device), index.to(self.device)
         if self.config.image_shift == 0:
             augment_rng = None
         return self.obs_encoder(proprio, objects, images, text, augment_rng)
@@ -113,16 +125,17 @@ class LearnedModel(nn.Module, ABC):
     def initial_noise(self, batch_size: int, shape: tuple[int, ...], noise: np.ndarray | None) -> torch.Tensor:
         """``noise`` checked against ``[batch_size, *shape]`` and flattened, or drawn from the model's generator."""
         if noise is None:
-            return torch.randn((batch_size, int(np.prod(shape))), generator=self.noise_generator)
+            # Drawn on the CPU generator whatever the device, so a seed means the same noise everywhere.
+            drawn = torch.randn((batch_size, int(np.prod(shape))), generator=self.noise_generator)
+            return drawn.to(self.device)
         array = np.asarray(noise, dtype=np.float32)
         if array.shape != (batch_size, *shape):
             raise ValueError(f"noise has shape {array.shape}, expected {(batch_size, *shape)}")
-        return torch.from_numpy(array.reshape(batch_size, -1).copy())
+        if not np.isfinite(array).all():
+            raise ValueError("noise contains NaN or inf")
+        return self.tensor(array.reshape(batch_size, -1))
 
     @abstractmethod
     def loss(self, batch: Mapping[str, Any], rng: np.random.Generator) -> torch.Tensor:
         """Scalar training loss of a collated batch of windows."""
 
-
-def _float_tensor(value: Any) -> torch.Tensor:
-    return torch.as_tensor(np.asarray(value, dtype=np.float32))

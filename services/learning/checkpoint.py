@@ -72,7 +72,7 @@ def _sha256(path: Path) -> str:
 
 
 def _tensors_to_save(model: LearnedModel) -> dict[str, torch.Tensor]:
-    tensors = {name: value.detach().contiguous().clone() for name, value in model.state_dict().items()}
+    tensors = {name: value.detach().cpu().contiguous().clone() for name, value in model.state_dict().items()}
     tensors[TEXT_TENSOR] = model.text_table.state()[1].contiguous()
     return tensors
 
@@ -119,6 +119,7 @@ def save_checkpoint(model: LearnedModel, root: Path | str, info: CheckpointInfo 
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     model.checkpoint_id = checkpoint_id
+    model.checkpoint_meta = meta
     return final
 
 

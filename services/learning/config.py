@@ -184,6 +184,8 @@ class TrainConfig(JsonConfig):
     seed: int = 0
     # torch intra-op threads during training (this CPU is shared: keep it small).
     num_threads: int = 2
+    # Where to train ("cpu", "cuda", "cuda:1"); checkpoints are always written from CPU copies.
+    device: str = "cpu"
     # Log the mean loss every this many steps into the returned loss history.
     log_every: int = 50
     # Show a tqdm progress bar with the running loss.

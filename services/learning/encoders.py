@@ -77,10 +77,11 @@ def random_shift(images: torch.Tensor, pad: int, rng: np.random.Generator) -> to
         return images
     batch, _, height, width = images.shape
     padded = F.pad(images, (pad, pad, pad, pad), mode="replicate")
-    shifts = torch.from_numpy(rng.integers(0, 2 * pad + 1, size=(batch, 2))).float()
+    device = images.device
+    shifts = torch.from_numpy(rng.integers(0, 2 * pad + 1, size=(batch, 2))).float().to(device)
     # Integer pixel shifts expressed in grid_sample's [-1, 1] coordinates of the padded image.
-    ys = torch.linspace(-1.0, 1.0, height + 2 * pad)[:height]
-    xs = torch.linspace(-1.0, 1.0, width + 2 * pad)[:width]
+    ys = torch.linspace(-1.0, 1.0, height + 2 * pad, device=device)[:height]
+    xs = torch.linspace(-1.0, 1.0, width + 2 * pad, device=device)[:width]
     step_y, step_x = 2.0 / (height + 2 * pad - 1), 2.0 / (width + 2 * pad - 1)
     grid_y = ys.view(1, height, 1) + (shifts[:, 0] * step_y).view(batch, 1, 1)
     grid_x = xs.view(1, 1, width) + (shifts[:, 1] * step_x).view(batch, 1, 1)

@@ -21,7 +21,7 @@ _T_MIN = 0.001
 
 def time_embedding(t: torch.Tensor, dim: int, min_period: float = 4e-3, max_period: float = 4.0) -> torch.Tensor:
     """Sinusoidal embedding of t in [0, 1], ``[...] -> [..., dim]``, with openpi's period range."""
-    fraction = torch.linspace(0.0, 1.0, dim // 2, dtype=torch.float32)
+    fraction = torch.linspace(0.0, 1.0, dim // 2, dtype=torch.float32, device=t.device)
     period = min_period * (max_period / min_period) ** fraction
     angles = t.unsqueeze(-1).float() * (2 * math.pi / period)
     return torch.cat([angles.sin(), angles.cos()], dim=-1)
@@ -61,8 +61,10 @@ class FlowHead(nn.Module):
              weights: torch.Tensor | None = None) -> torch.Tensor:
         """Mean squared velocity error; ``target`` is ``[B, D]``, ``weights`` (0/1 per entry) masks padding."""
         batch = target.shape[0]
+        # Drawn with numpy on the host: one seeded stream, the same on every device.
         t = torch.from_numpy(rng.beta(alpha, beta, size=batch).astype(np.float32) * (1 - _T_MIN) + _T_MIN)
-        noise = torch.from_numpy(rng.standard_normal(target.shape, dtype=np.float32))
+        noise = torch.from_numpy(rng.standard_normal(tuple(target.shape), dtype=np.float32))
+        t, noise = t.to(target.device), noise.to(target.device)
         x_t = t[:, None] * noise + (1 - t[:, None]) * target
         error = (self(x_t, t, cond) - (noise - target)).square()
         if weights is None:
@@ -73,7 +75,7 @@ class FlowHead(nn.Module):
     def sample(self, noise: torch.Tensor, cond: torch.Tensor, num_steps: int) -> torch.Tensor:
         """Euler-integrate from ``noise`` at t = 1 to t = 0; ``cond`` is ``[B, cond_dim]`` for ``noise [B, D]``."""
         dt = 1.0 / num_steps
-        times = 1.0 - dt * torch.arange(num_steps, dtype=torch.float32)
+        times = 1.0 - dt * torch.arange(num_steps, dtype=torch.float32, device=cond.device)
         # [steps, B, hidden]: everything of the first layer that does not depend on x.
         offsets = self.cond_in(cond).unsqueeze(0) + self.project_time(times).unsqueeze(1)
         x_weight = self.x_in.weight.t()

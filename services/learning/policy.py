@@ -73,14 +73,14 @@ class FlowPolicy(LearnedModel, ChunkPolicy):
         return self.config.horizon, self.config.action_dim
 
     def loss(self, batch: Mapping[str, Any], rng: np.random.Generator) -> torch.Tensor:
-        actions = torch.as_tensor(np.asarray(batch[ACTION], dtype=np.float32))
+        actions = self.tensor(batch[ACTION])
         if tuple(actions.shape[1:]) != self.chunk_shape:
             raise SpecMismatch(ACTION, f"window chunk shape {tuple(actions.shape[1:])} != model's {self.chunk_shape}")
         cond = self.encode(batch, augment_rng=rng)
         target = self.normalizer.normalize(ACTION, actions).reshape(len(actions), -1)
         weights = None
         if ACTION_IS_PAD in batch:
-            valid = ~torch.as_tensor(np.asarray(batch[ACTION_IS_PAD], dtype=bool))
+            valid = ~self.tensor(batch[ACTION_IS_PAD], torch.bool)
             weights = valid[:, :, None].expand(-1, -1, self.config.action_dim).reshape(len(actions), -1).float()
         return self.head.loss(target, cond, rng, self.config.time_beta_alpha, self.config.time_beta_beta, weights)
 
@@ -93,7 +93,7 @@ class FlowPolicy(LearnedModel, ChunkPolicy):
         actions = self.normalizer.unnormalize(ACTION, normalized.view(len(cond), *self.chunk_shape))
         if self.config.clip_actions:
             actions = self.normalizer.clip_to_range(ACTION, actions)
-        return actions.numpy()
+        return actions.cpu().numpy()
 
     def sample_batch(self, observations: Sequence[Observation], noise: np.ndarray | None = None) -> np.ndarray:
         return self.sample_features(self.observations_to_batch(observations), noise)

@@ -166,6 +166,7 @@ def train(dataset: WindowDataset, config: TrainConfig, out_dir: Path | str, *, k
     # Weights before the in-memory copy: they may come from a merge's shares, which the copy does not keep.
     weights = window_weights(dataset, config)
     dataset = _materialized(dataset, config)
+    model.to(config.device)
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
     try:

@@ -60,7 +60,7 @@ class ValueModel(LearnedModel):
                              config.time_embed_dim)
 
     def condition(self, batch: Mapping[str, Any], augment_rng: np.random.Generator | None = None) -> torch.Tensor:
-        chunk = torch.as_tensor(np.asarray(batch[ACTION], dtype=np.float32))
+        chunk = self.tensor(batch[ACTION])
         expected = (self.config.horizon, self.config.action_dim)
         if tuple(chunk.shape[1:]) != expected:
             raise SpecMismatch(ACTION, f"chunk shape {tuple(chunk.shape[1:])} != expected {expected}")
@@ -69,8 +69,8 @@ class ValueModel(LearnedModel):
 
     def loss(self, batch: Mapping[str, Any], rng: np.random.Generator) -> torch.Tensor:
         cond = self.condition(batch, augment_rng=rng)
-        post_state = self.normalizer.normalize(STATE, torch.as_tensor(np.asarray(batch[POST_CHUNK_STATE], dtype=np.float32)))
-        value = torch.as_tensor(np.asarray(batch[VALUE_TARGET], dtype=np.float32)).reshape(-1, 1)
+        post_state = self.normalizer.normalize(STATE, self.tensor(batch[POST_CHUNK_STATE]))
+        value = self.tensor(batch[VALUE_TARGET]).reshape(-1, 1)
         target = torch.cat([post_state, value * self.config.value_scale], dim=-1)
         return self.head.loss(target, cond, rng, self.config.time_beta_alpha, self.config.time_beta_beta)
 
@@ -83,8 +83,8 @@ class ValueModel(LearnedModel):
         x0 = self.initial_noise(batch_size, (samples, target_dim), noise).view(batch_size * samples, target_dim)
         out = self.head.sample(x0, cond.repeat_interleave(samples, dim=0), self.config.num_inference_steps)
         out = out.view(batch_size, samples, target_dim).mean(1)
-        value = (out[:, -1] / self.config.value_scale).numpy()
-        post_state = self.normalizer.unnormalize(STATE, out[:, :-1]).numpy()
+        value = (out[:, -1] / self.config.value_scale).cpu().numpy()
+        post_state = self.normalizer.unnormalize(STATE, out[:, :-1]).cpu().numpy()
         return ValueEstimate(value=value, post_chunk_state=post_state, trigger=value < self.config.value_threshold)
 
     def score_batch(self, observations: Sequence[Mapping[str, Any]], chunks: np.ndarray,
