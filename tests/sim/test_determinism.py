@@ -63,3 +63,29 @@ def test_snapshot_round_trips_through_the_wire_codec(state_env):
     expected = state_env.step(state_env.hold_action())[0]["state"]["objects"]
     state_env.restore(loaded)
     np.testing.assert_array_equal(state_env.step(state_env.hold_action())[0]["state"]["objects"], expected)
+
+
+def test_snapshot_restores_into_a_fresh_env(state_env):
+    """A snapshot carries everything: a new Env (another process, say) continues identically."""
+    from sim.env import Env
+
+    actions = _expert_actions(state_env, seed=8, steps=30)
+    state_env.reset(seed=8)
+    for a in actions[:15]:
+        state_env.step(a)
+    snap = state_env.snapshot()
+    fresh = Env(state_env.task.name, cameras=())
+    fresh.restore(snap)
+    for a in actions[15:]:
+        expected = state_env.step(a)[0]["state"]
+        got = fresh.step(a)[0]["state"]
+        np.testing.assert_array_equal(expected["objects"], got["objects"])
+    assert fresh.privileged_state() == state_env.privileged_state()
+
+
+def test_snapshot_of_another_task_is_refused(state_env):
+    from sim.env import Env
+
+    other = "drawer" if state_env.task.name == "stack3" else "stack3"
+    with pytest.raises(ValueError, match="task"):
+        state_env.restore(Env(other, cameras=()).snapshot())

@@ -67,3 +67,25 @@ def test_stage_expert_95_percent_from_perturbed_starts(task, stage):
     rate = _skill_success_rate(task, stage, range(SLOW_SEEDS))
     print(f"{task} stage {stage}: skill success {rate:.2f} (N={SLOW_SEEDS})")
     assert rate >= TARGET_RATE
+
+
+def test_demonstrators_vary_like_people():
+    """Same scene, different demonstrator seeds: different speed, path and duration."""
+    import numpy as np
+
+    from sim.experts.compose import TaskExpert
+
+    env = Env("stack3", cameras=())
+    lengths, paths = [], []
+    for demo_seed in (1, 2):
+        env.reset(seed=0)
+        expert = TaskExpert.for_env(env, np.random.default_rng(demo_seed))
+        actions = []
+        while not env.monitor.success and env.step_count < env.max_steps:
+            actions.append(expert.act())
+            env.step(actions[-1])
+        lengths.append(len(actions))
+        paths.append(np.array(actions))
+        assert env.monitor.success
+    n = min(lengths)
+    assert lengths[0] != lengths[1] or not np.allclose(paths[0][:n], paths[1][:n])
