@@ -71,6 +71,22 @@ class Normalizer(nn.Module):
                     raise ValueError(f"stats {feature}.{name} has shape {tuple(value.shape)}, model expects {tuple(buffer.shape)}")
                 buffer.copy_(value)
 
+    def widen_range(self, stats: Stats) -> None:
+        """Grow the stored [min, max] of ``mean_std`` features to cover ``stats`` (new data when fine-tuning).
+
+        Their normalisation reads only mean and std, so this moves nothing the network sees; it widens the
+        range sampled actions are clipped to, so a repair that went where the first demos never did can
+        be imitated. ``min_max`` features are left alone: for them the range *is* the normalisation.
+        """
+        for feature, mode in self.modes.items():
+            if mode != "mean_std" or feature not in stats:
+                continue
+            module = self._stats(feature)
+            low = torch.as_tensor(np.asarray(stats[feature]["min"], dtype=np.float32)).reshape(-1)
+            high = torch.as_tensor(np.asarray(stats[feature]["max"], dtype=np.float32)).reshape(-1)
+            module.min.copy_(torch.minimum(module.min, low.to(module.min.device)))
+            module.max.copy_(torch.maximum(module.max, high.to(module.max.device)))
+
     def as_numpy(self) -> dict[str, dict[str, list[float]]]:
         """Stats as JSON-ready lists (for checkpoint metadata a human can read)."""
         return {

@@ -145,8 +145,9 @@ def train(dataset: WindowDataset, config: TrainConfig, out_dir: Path | str, *, k
 
     From scratch, ``stats`` are the dataset's normalisation stats (measured here for in-memory windows) and
     ``model_extra`` the kind-specific facts (e.g. ``{"skills": {name: description}}``). Fine-tuning keeps the
-    parent's config, stats and text table (a policy's action space must not shift under it) and records the
-    parent's id; ``model_extra`` then updates the parent's (e.g. to add a skill).
+    parent's config, normalisation and text table (a policy's action space must not shift under it) and
+    records the parent's id; the new data's stats only widen the action range samples are clipped to, and
+    ``model_extra`` updates the parent's (e.g. to add a skill).
     """
     if len(dataset) == 0:
         raise ValueError("cannot train on an empty dataset")
@@ -156,6 +157,10 @@ def train(dataset: WindowDataset, config: TrainConfig, out_dir: Path | str, *, k
         model = load_checkpoint(parent, kind=kind)
         model.parent_checkpoint_id = model.checkpoint_id
         model.update_extra(model_extra or {})
+        if stats is None and isinstance(dataset, ArrayWindows):
+            stats = stats_from_windows(dataset)
+        if stats is not None:
+            model.normalizer.widen_range(stats)
         start_step = int((model.checkpoint_meta or {}).get("step", 0))
     elif model_config is not None:
         model = _build_fresh(kind, model_config, stats, dataset, model_extra, config.seed)

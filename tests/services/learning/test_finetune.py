@@ -23,8 +23,9 @@ def test_finetune_resumes_from_parent(tmp_path):
     reloaded = load_checkpoint(frozen.checkpoint_path)
     assert reloaded.parent_checkpoint_id == parent.checkpoint_id
     assert reloaded.checkpoint_meta["step"] == 202
-    for name, tensor in parent.model.state_dict().items():
-        torch.testing.assert_close(reloaded.state_dict()[name], tensor, rtol=0, atol=1e-6, msg=name)
+    reloaded_parameters = dict(reloaded.named_parameters())
+    for name, tensor in parent.model.named_parameters():
+        torch.testing.assert_close(reloaded_parameters[name], tensor, rtol=0, atol=1e-6, msg=name)
 
     # A real fine-tune starts near the parent's loss, far below a fresh model's.
     tuned = train(merged, quick_train_config(steps=20, log_every=5), tmp_path, parent=parent.checkpoint_path)
@@ -81,3 +82,15 @@ def test_ema_weights_are_what_gets_saved(tmp_path):
     assert not torch.equal(plain.model.state_dict()[weight], averaged.model.state_dict()[weight])
     saved = load_checkpoint(averaged.checkpoint_path).state_dict()[weight]
     assert torch.equal(saved, averaged.model.state_dict()[weight])
+
+
+def test_finetune_widens_the_clip_range_but_keeps_the_normalisation(tmp_path):
+    d0 = make_windows(32, seed=0)
+    parent = train(d0, quick_train_config(steps=2), tmp_path, model_config=small_config())
+    repairs = make_windows(16, seed=4, source=1)
+    repairs.arrays["action"][:, :, 0] += 1.0  # a repair that moved where the demos never went
+    child = train(ArrayWindows.concatenate([d0, repairs]), quick_train_config(steps=2), tmp_path,
+                  parent=parent.checkpoint_path)
+    before, after = parent.model.normalizer.as_numpy()["action"], child.model.normalizer.as_numpy()["action"]
+    assert after["mean"] == before["mean"] and after["std"] == before["std"]
+    assert after["max"][0] >= repairs.arrays["action"][:, :, 0].max() - 1e-6 > before["max"][0]
