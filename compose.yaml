@@ -26,11 +26,10 @@ x-skillshot-service: &skillshot-service
 
 services:
   router:
-    # The official router image; override with ZENOH_ROUTER_IMAGE (e.g. a locally built one).
-    # ZENOH_ROUTER_COMMAND replaces zenohd's arguments: with the skillshot image as the router,
-    # ZENOH_ROUTER_COMMAND="router --listen tcp/0.0.0.0:7447" (tests/containers/run.sh does this).
+    # The official router image; override with ZENOH_ROUTER_IMAGE (e.g. a locally built one; the
+    # skillshot image itself routes with the override file tests/containers/compose.router.yaml).
     image: ${ZENOH_ROUTER_IMAGE:-eclipse/zenoh:1.10.2}
-    command: ${ZENOH_ROUTER_COMMAND:---listen tcp/0.0.0.0:7447 --no-multicast-scouting}
+    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
     environment:
       SKILLSHOT_RUN_ID: ${SKILLSHOT_RUN_ID:-default}
     ports:
@@ -41,7 +40,7 @@ services:
     <<: *skillshot-service
     command: ["sim", "--task", "stack3", "--instance", "r0"]
     healthcheck:
-      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "sim/r0"]
+      test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "sim/r0"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -61,7 +60,7 @@ services:
               count: 1
               capabilities: [gpu]
     healthcheck:
-      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "policy/0"]
+      test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "policy/0"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -80,7 +79,7 @@ services:
               count: 1
               capabilities: [gpu]
     healthcheck:
-      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "skills/0"]
+      test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "skills/0"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -99,7 +98,7 @@ services:
               count: 1
               capabilities: [gpu]
     healthcheck:
-      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "value/0"]
+      test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "value/0"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -115,7 +114,7 @@ services:
       OPENAI_API_KEY: ${OPENAI_API_KEY:-}
       GEMINI_API_KEY: ${GEMINI_API_KEY:-}
     healthcheck:
-      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "judge/0"]
+      test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "judge/0"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -131,7 +130,7 @@ services:
               count: 1
               capabilities: [gpu]
     healthcheck:
-      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "trainer/0"]
+      test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "trainer/0"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -140,7 +139,7 @@ services:
     <<: *skillshot-service
     command: ["shooter", "--task", "stack3", "--instance", "r0"]
     healthcheck:
-      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "shooter/r0"]
+      test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "shooter/r0"]
       interval: 10s
       timeout: 5s
       retries: 3
@@ -152,7 +151,7 @@ services:
       <<: *skillshot-env
       SKILLSHOT_ROOT: /data/datasets
     healthcheck:
-      test: ["CMD", "skillshot", "status", "--connect", "tcp/router:7447", "--require", "recorder/0"]
+      test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "recorder/0"]
       interval: 10s
       timeout: 5s
       retries: 3
