@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demos": ("sim.demos:main", "generate scripted-expert task or skill demonstrations"),
     "dataset": ("shared.dataset.cli:main", "inspect or validate a dataset (info | validate)"),
     "view": ("services.recorder.visualize:main", "write or open a Rerun recording of a stored episode"),
+    "improve": ("services.improve.cli:main", "the main job: autonomous improvement rounds and a report"),
     "train": ("services.trainer.cli:main", "train or fine-tune a policy, skill library or value model"),
 }
 

@@ -27,12 +27,21 @@ class DataPart:
     take: str = "all"  # "all" frames, or only accepted "repairs" of judge-confirmed complete rollouts
     weight: float = 1.0  # this part's share of sampled windows (relative to the others)
     kinds: tuple[str, ...] = ()  # episode kinds to keep (e.g. ("demo",)); empty = any
+    episodes: tuple[int, ...] = ()  # positions of the episodes to keep (e.g. a training split); empty = all
 
     def __post_init__(self) -> None:
         if self.take not in TAKE:
             raise ValueError(f"take {self.take!r} must be one of {TAKE}")
         if not self.weight > 0:
             raise ValueError(f"weight must be positive, got {self.weight}")
+
+    def keeps(self, position: int, episode: Mapping[str, Any]) -> bool:
+        """Whether episode ``position`` of this part's dataset belongs to the mix."""
+        if self.episodes and position not in self.episodes:
+            return False
+        if self.kinds and episode.get("kind") not in self.kinds:
+            return False
+        return retained(episode) if self.take == "repairs" else True
 
     @classmethod
     def parse(cls, text: str) -> DataPart:
@@ -79,12 +88,8 @@ def policy_windows(parts: Sequence[DataPart], horizon: int, images: bool) -> tup
     readers = [DatasetReader(p.path) for p in parts]
     windows = []
     for part, reader in zip(parts, readers, strict=True):
-        def keep(ep: Mapping[str, Any], part: DataPart = part) -> bool:
-            if part.kinds and ep.get("kind") not in part.kinds:
-                return False
-            return retained(ep) if part.take == "repairs" else True
-
-        windows.append(reader.windows(horizon=horizon, episodes=keep, images=images,
+        chosen = [i for i, ep in enumerate(reader.episodes) if part.keeps(i, ep)]
+        windows.append(reader.windows(horizon=horizon, episodes=chosen, images=images,
                                       accepted_repairs_only=part.take == "repairs"))
     return MixedWindows(windows, [p.weight for p in parts]), DatasetReader.merge([p.path for p in parts])
 
@@ -103,7 +108,7 @@ def value_training_windows(parts: Sequence[DataPart], horizon: int, images: bool
     for source, part in enumerate(parts):
         reader = DatasetReader(part.path)
         for position, episode in enumerate(reader.episodes):
-            if part.kinds and episode.get("kind") not in part.kinds:
+            if not part.keeps(position, episode):
                 continue
             data = reader.load_episode(position, images=images)
             arrays = {k: v for k, v in data.items() if k.startswith("observation.") or k == "action"}

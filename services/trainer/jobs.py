@@ -55,7 +55,8 @@ class TrainJob:
         unknown = sorted(set(raw) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ValueError(f"unknown train-job field(s) {unknown}")
-        data = tuple(DataPart(**{**p, "kinds": tuple(p.get("kinds", ()))}) for p in raw.get("data", ()))
+        data = tuple(DataPart(**{**p, "kinds": tuple(p.get("kinds", ())), "episodes": tuple(p.get("episodes", ()))})
+                     for p in raw.get("data", ()))
         return cls(**{**raw, "data": data})
 
 

@@ -1,0 +1,1 @@
+"""``skillshot improve``: the whole autonomous-improvement experiment, end to end, resumable."""

@@ -1,0 +1,101 @@
+"""``skillshot improve``: bring up the stack, make the initial data and models, run K rounds, report.
+
+    skillshot improve --task stack3            # the default experiment (~20 min on 2 cores)
+    skillshot improve --task drawer --quick    # a short one (~3 min)
+    skillshot improve --task stack3 --connect tcp/<router>:7447 --run-id R   # on a running stack
+
+Re-running the same command resumes: finished phases and rounds are kept in ``<out>/state.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import socket
+import sys
+import time
+
+from services.improve.config import QUICK, ImproveConfig
+from services.improve.pipeline import Experiment
+from services.improve.report import write
+from shared.bus import Bus, BusConfig
+from shared.launcher import StackFailed, launch
+
+STACK = ["router", "sim", "policy", "skills", "value", "judge", "recorder", "trainer", "shooter"]
+RUN_ID = "improve"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _parse(argv: list[str]) -> tuple[ImproveConfig, argparse.Namespace]:
+    parser = argparse.ArgumentParser(prog="skillshot improve", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="a short run (2 rounds, small data, few steps)")
+    parser.add_argument("--connect", help="use the running stack behind this router instead of starting one")
+    parser.add_argument("--run-id", default=RUN_ID, help="run id of the stack (with --connect)")
+    for f in dataclasses.fields(ImproveConfig):
+        parser.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=None)
+    args = parser.parse_args(argv)
+    values = {**(QUICK if args.quick else {})}
+    values.update({f.name: getattr(args, f.name) for f in dataclasses.fields(ImproveConfig)
+                   if getattr(args, f.name) is not None})
+    if "out" not in values:
+        values["out"] = f"runs/{values.get('task', 'stack3')}{'-quick' if args.quick else ''}"
+    return ImproveConfig(**values), args
+
+
+def _stack_args(cfg: ImproveConfig) -> dict[str, list[str]]:
+    cameras = "" if cfg.obs_mode == "state" else "front,wrist"
+    return {
+        "sim": ["--task", cfg.task, "--cameras", cameras],
+        "policy": ["--task", cfg.task],
+        "value": ["--task", cfg.task],
+        "judge": ["--backend", cfg.judge],
+        "recorder": ["--root", str(cfg.root / "datasets"), "--rerun", "file"],
+        "trainer": ["--torch-threads", str(cfg.threads)],
+        "shooter": ["--task", cfg.task, "--consecutive-ok", str(cfg.consecutive_ok), "--audit",
+                    "--complete-check-every", "2"],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        cfg, args = _parse(list(sys.argv[1:] if argv is None else argv))
+    except ValueError as exc:
+        print(f"skillshot improve: {exc}", file=sys.stderr)
+        return 2
+    cfg.root.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
+    stack = None
+    if args.connect:
+        bus = Bus(BusConfig(mode="client", connect=(args.connect,)), args.run_id)
+    else:
+        port = cfg.port or _free_port()
+        print(f"skillshot improve: starting the stack (router tcp/127.0.0.1:{port}, logs in {cfg.root / 'logs'})")
+        try:
+            stack, bus = launch(STACK, RUN_ID, port=port, extra_args=_stack_args(cfg), timeout=120,
+                                log_dir=cfg.root / "logs")
+        except StackFailed as exc:
+            print(f"skillshot improve: {exc}", file=sys.stderr)
+            return 1
+    try:
+        state = Experiment(cfg, bus).run()
+        config = {**dataclasses.asdict(cfg), "n_demos": cfg.n_demos, "n_eval": cfg.n_eval}
+        results = write(state, config, cfg.root)
+    except KeyboardInterrupt:
+        print("\nskillshot improve: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+    finally:
+        bus.close()
+        if stack is not None:
+            stack.stop()
+    elapsed = time.monotonic() - started
+    curve = " -> ".join(f"{r['eval']['success']['mean']:.2f}" for r in results["rounds"])
+    print(f"\nskillshot improve: {cfg.task} unaided success {curve} (plateau {results['plateau']['success']:.2f}); "
+          f"report {cfg.root / 'report.md'}; {elapsed / 60:.1f} min")
+    print(json.dumps({"final_success": results["final_success"], "initial_success": results["initial_success"]}))
+    return 0

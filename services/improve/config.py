@@ -1,0 +1,80 @@
+"""The experiment's settings: one dataclass, per-task defaults, and the --quick preset."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from shared.keys import check_segment
+
+# Per task: how many expert demos make an initial policy imperfect the way the paper's are, and
+# the shooter's c (16 on Coffee, whose skills take longer).
+TASK_DEFAULTS: dict[str, dict[str, int]] = {
+    "stack3": {"demos": 10, "consecutive_ok": 8, "eval_episodes": 30},
+    "drawer": {"demos": 10, "consecutive_ok": 8, "eval_episodes": 20},
+}
+# Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
+SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
+
+
+@dataclasses.dataclass(frozen=True)
+class ImproveConfig:
+    """One run of the improvement loop on one task."""
+
+    task: str = "stack3"  # registered sim task
+    out: str = "runs/stack3"  # report, datasets, checkpoints and logs go here (resumable)
+    rounds: int = 4  # collect -> retain -> update -> evaluate cycles
+    demos: int = 0  # expert task demos in D_0 (0: the task's default)
+    skill_demos: int = 25  # expert skill demos per stage, from perturbed / failure starts
+    labelled_rollouts: int = 30  # initial-policy rollouts labelled from ground truth for the value model
+    rollouts: int = 20  # shooting rollouts per round
+    eval_episodes: int = 0  # unaided evaluation episodes per checkpoint (0: task default, 30 / 20)
+    policy_steps: int = 3000  # training steps of the initial policy
+    skill_steps: int = 3000  # training steps of the skill library
+    value_steps: int = 2000  # training steps of the value model
+    finetune_steps: int = 1500  # steps of each round's fine-tune from the previous checkpoint
+    batch_size: int = 256
+    obs_mode: str = "state"  # "state" (object poses: a documented robomimic-style stand-in) or "rgb"
+    judge: str = "sim-truth"  # judge backend
+    seed: int = 0  # training seed; seed ranges of data are fixed (SEED_BASE)
+    port: int = 0  # router port of the stack this run starts (0: pick a free one)
+    threads: int = 2  # torch threads for training
+
+    def __post_init__(self) -> None:
+        from sim.registry import TASKS
+
+        if self.task not in TASKS:
+            raise ValueError(f"unknown task {self.task!r}; registered: {sorted(TASKS)}")
+        check_segment(self.task, "task")
+        for name in ("rounds", "skill_demos", "labelled_rollouts", "rollouts", "policy_steps", "skill_steps",
+                     "value_steps", "finetune_steps", "batch_size", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.demos < 0 or self.eval_episodes < 0:
+            raise ValueError("demos and eval_episodes must be >= 0 (0 = the task's default)")
+        if self.obs_mode not in ("state", "rgb", "rgb+state"):
+            raise ValueError(f"obs_mode {self.obs_mode!r} must be state, rgb or rgb+state")
+
+    @property
+    def n_demos(self) -> int:
+        return self.demos or TASK_DEFAULTS.get(self.task, {}).get("demos", 10)
+
+    @property
+    def n_eval(self) -> int:
+        return self.eval_episodes or TASK_DEFAULTS.get(self.task, {}).get("eval_episodes", 20)
+
+    @property
+    def consecutive_ok(self) -> int:
+        return TASK_DEFAULTS.get(self.task, {}).get("consecutive_ok", 8)
+
+    @property
+    def root(self) -> Path:
+        return Path(self.out)
+
+    def seeds(self, kind: str, count: int, round_index: int = 0) -> list[int]:
+        base = SEED_BASE[kind] + (round_index * 1000 if kind == "collect" else 0)
+        return list(range(base, base + count))
+
+
+QUICK = {"rounds": 2, "demos": 6, "skill_demos": 8, "labelled_rollouts": 10, "rollouts": 6, "eval_episodes": 10,
+         "policy_steps": 600, "skill_steps": 600, "value_steps": 400, "finetune_steps": 300, "batch_size": 128}

@@ -1,0 +1,223 @@
+"""The experiment as resumable phases over a running stack.
+
+Phases (each recorded in ``<out>/state.json`` when it finishes, so a crash or Ctrl-C resumes at
+the last finished one): expert demos D_0 and skill demos → initial policy and skill library →
+labelled rollouts → value model (then frozen) → unaided evaluation of the initial policy →
+K rounds of collect (shooter) → retain + update (trainer: fine-tune from the previous
+checkpoint on D_0 ∪ R_0 … R_k) → evaluate. Training and serving happen in the stack's
+trainer and model servers; checkpoints reach the servers as latched announcements.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from services.improve import initial
+from services.improve.config import ImproveConfig
+from services.trainer.data import DataPart
+from services.trainer.jobs import TrainJob
+from shared.bus import Bus
+from shared.messages import CheckpointAnnouncement, Command, EpisodeEvent, Reply
+
+ROBOT = "r0"
+LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts bound every step inside it
+
+
+class State:
+    """``state.json``: what finished, atomically rewritten after every phase."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.data: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {"phases": {}, "rounds": []}
+
+    def done(self, phase: str) -> dict[str, Any] | None:
+        return self.data["phases"].get(phase)
+
+    def finish(self, phase: str, result: dict[str, Any]) -> dict[str, Any]:
+        self.data["phases"][phase] = result
+        self.save()
+        return result
+
+    def save(self) -> None:
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.data, indent=2))
+        with open(tmp, "rb+") as handle:
+            os.fsync(handle.fileno())
+        tmp.replace(self.path)
+
+
+class Experiment:
+    """Drives one :class:`ImproveConfig` against a stack reachable through ``bus``."""
+
+    def __init__(self, config: ImproveConfig, bus: Bus, say: Callable[[str], None] = print):
+        self.cfg, self.bus, self.say = config, bus, say
+        self.root = config.root
+        self.state = State(self.root / "state.json")
+        self.cameras: tuple[str, ...] = () if config.obs_mode == "state" else ("front", "wrist")
+        keys = bus.keys
+        op = lambda role, instance, name, timeout=LONG_S: bus.client(  # noqa: E731
+            keys.service_op(role, instance, name), Reply, role, timeout)
+        self.trainer = op("trainer", "0", "train")
+        self.collect_client = op("shooter", ROBOT, "collect")
+        self.evaluate_client = op("shooter", ROBOT, "evaluate")
+        self.flush = op("recorder", "0", "flush", 120.0)
+        self.policy_info = op("policy", "0", "info", 10.0)
+        self.announcers: dict[str, Any] = {}
+        self.events: list[EpisodeEvent] = []
+        self._events_lock = threading.Lock()
+        bus.on_message(keys.events(ROBOT), EpisodeEvent, self._on_event)
+        self._bar: tqdm | None = None
+
+    # --- plumbing --------------------------------------------------------------------------
+
+    def _on_event(self, event: EpisodeEvent) -> None:
+        with self._events_lock:
+            self.events.append(event)
+        if self._bar is not None and event.kind in ("episode_end", "discard"):
+            self._bar.update(1)
+
+    def _timed(self, phase: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        finished = self.state.done(phase)
+        if finished is not None:
+            return finished
+        self.say(f"[{phase}] ...")
+        started = time.monotonic()
+        result = fn()
+        result["wall_s"] = round(time.monotonic() - started, 2)
+        self.say(f"[{phase}] done in {result['wall_s']:.1f} s")
+        return self.state.finish(phase, result)
+
+    def _announce(self, model: str, checkpoint: dict[str, Any]) -> None:
+        if model not in self.announcers:
+            self.announcers[model] = self.bus.latched_publisher(self.bus.keys.checkpoint(model))
+        self.announcers[model].put(CheckpointAnnouncement(model=model, checkpoint_id=checkpoint["checkpoint_id"],
+                                                          path=checkpoint["path"]))
+
+    def _train(self, job: TrainJob) -> dict[str, Any]:
+        return self.trainer.call(Command(name="train", args=job.to_dict())).data
+
+    def _wait_policy(self, checkpoint_id: str, timeout: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.policy_info.call(Command(name="info")).data.get("checkpoint") == checkpoint_id:
+                return
+            time.sleep(0.2)
+        raise TimeoutError(f"the policy server did not load checkpoint {checkpoint_id} within {timeout:.0f} s")
+
+    def _with_bar(self, desc: str, total: int, call: Callable[[], Reply]) -> dict[str, Any]:
+        self._bar = tqdm(total=total, desc=desc, unit="ep")
+        try:
+            return call().data
+        finally:
+            self._bar.close()
+            self._bar = None
+
+    def _path(self, name: str) -> Path:
+        return self.root / "data" / name
+
+    def _training(self, steps: int) -> dict[str, Any]:
+        return {"steps": steps, "batch_size": self.cfg.batch_size, "seed": self.cfg.seed,
+                "num_threads": self.cfg.threads, "progress": False}
+
+    # --- phases ----------------------------------------------------------------------------
+
+    def run(self) -> dict[str, Any]:
+        cfg = self.cfg
+        self.root.mkdir(parents=True, exist_ok=True)
+        d0 = self._path("d0")
+        self._timed("demos", lambda: {"path": str(initial.expert_demos(
+            cfg.task, d0, cfg.n_demos, cfg.seeds("demos", 1)[0], self.cameras))})
+        library = self._timed("skill_demos", lambda: {"path": str(self._path("skills")), "skills": initial.skill_demos(
+            cfg.task, self._path("skills"), cfg.skill_demos, cfg.seeds("skill_demos", 1)[0], self.cameras)})["skills"]
+        model = {"obs_mode": cfg.obs_mode}
+        policy = self._timed("policy0", lambda: self._train(TrainJob(
+            kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=model,
+            train=self._training(cfg.policy_steps))))
+        skills = self._timed("skills", lambda: self._train(TrainJob(
+            kind="skill", data=(DataPart(str(self._path("skills"))),), out=str(self.root / "checkpoints"),
+            model=model, skills=library, train=self._training(cfg.skill_steps))))
+        labelled = self._path("labelled")
+        n_train = max(1, (2 * cfg.labelled_rollouts) // 3)
+        self._timed("labelled", lambda: {"path": str(initial.labelled_rollouts(
+            cfg.task, policy["path"], labelled, cfg.seeds("labelled", cfg.labelled_rollouts), self.cameras)),
+            "train_episodes": n_train})
+        value = self._timed("value", lambda: self._train_value(labelled, n_train, model))
+        self._announce("skills", skills)
+        self._announce(f"value/{cfg.task}", value)
+        current = self.state.data["rounds"][-1]["update"] if self.state.data["rounds"] else policy
+        self._announce(f"policy/{cfg.task}", current)
+        self._wait_policy(current["checkpoint_id"])
+        self._timed("eval0", lambda: self._evaluate("initial policy"))
+        for k in range(len(self.state.data["rounds"]), cfg.rounds):
+            current = self._round(k, current)
+        return self.state.data
+
+    def _train_value(self, labelled: Path, n_train: int, model: dict[str, Any]) -> dict[str, Any]:
+        """The value model trains on the first labelled episodes; the rest audit its triggers."""
+        from services.improve.audit import trigger_audit
+
+        split = DataPart(str(labelled), episodes=tuple(range(n_train)))
+        result = self._train(TrainJob(kind="value", data=(split,), out=str(self.root / "checkpoints"),
+                                      model=model, train=self._training(self.cfg.value_steps)))
+        result["trigger_audit"] = trigger_audit(result["path"], labelled, held_out_from=n_train)
+        return result
+
+    def _evaluate(self, label: str) -> dict[str, Any]:
+        seeds = self.cfg.seeds("eval", self.cfg.n_eval)
+        data = self._with_bar(f"evaluate {label}", len(seeds), lambda: self.evaluate_client.call(
+            Command(name="evaluate", args={"seeds": seeds})))
+        self.say(f"  unaided success {data['success']['mean']:.2f} {data['success']['ci95']} "
+                 f"progress {data['progress']['mean']:.2f} (N={len(seeds)})")
+        return data
+
+    def _round_dir(self, k: int) -> Path:
+        """Where the recorder writes round k's rollouts (``--root <out>/datasets``)."""
+        return self.root / "datasets" / self.bus.keys.run_id / f"round-{k}" / ROBOT
+
+    def _round(self, k: int, current: dict[str, Any]) -> dict[str, Any]:
+        cfg = self.cfg
+        seeds = cfg.seeds("collect", cfg.rollouts, k)
+        if self._round_dir(k).exists():
+            self.say(f"[round {k}] discarding the partial data of an interrupted run")
+            shutil.rmtree(self._round_dir(k))
+        with self._events_lock:
+            self.events.clear()
+        started = time.monotonic()
+        collected = self._with_bar(f"round {k} shooting rollouts", len(seeds), lambda: self.collect_client.call(
+            Command(name="collect", args={"seeds": seeds, "round": k, "dataset": f"round-{k}"})))
+        collect_s = time.monotonic() - started
+        listing = self.flush.call(Command(name="flush", args={"timeout_s": 60})).data
+        with self._events_lock:
+            events = list(self.events)
+        round_data = self._round_dir(k)
+        parts = [DataPart(str(self._path("d0")))]
+        parts += [DataPart(str(self._round_dir(j)), take="repairs")
+                  for j in range(k + 1) if (self._round_dir(j) / "meta" / "info.json").exists()]
+        started = time.monotonic()
+        update = self._train(TrainJob(kind="policy", data=tuple(parts), out=str(self.root / "checkpoints"),
+                                      parent=current["path"], announce=f"policy/{cfg.task}",
+                                      train=self._training(cfg.finetune_steps)))
+        update["wall_s"] = round(time.monotonic() - started, 2)
+        self._wait_policy(update["checkpoint_id"])
+        started = time.monotonic()
+        evaluation = self._evaluate(f"round {k} policy")
+        evaluation["wall_s"] = round(time.monotonic() - started, 2)
+        from services.improve.audit import rollout_audit
+
+        steps = sum(r["steps"] for r in collected["rollouts"])
+        record = {"round": k, "collect": {"rollouts": collected["rollouts"], "wall_s": round(collect_s, 2),
+                                          "control_hz": round(steps / collect_s, 1) if collect_s else None,
+                                          "dataset": str(round_data), "recorder": listing},
+                  "update": update, "eval": evaluation, "audit": rollout_audit(events)}
+        self.state.data["rounds"].append(record)
+        self.state.save()
+        return update

@@ -1,0 +1,126 @@
+"""The report of an experiment: results.json, report.md and PNG plots, from the run's state."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from services.shooter.metrics import plateau
+
+
+def _retained(rollouts: list[dict[str, Any]]) -> tuple[int, int]:
+    """(segments, frames) kept as R_k: accepted repairs of rollouts the judge confirmed complete."""
+    segments = [s for r in rollouts if r["status"] == "complete" for s in r["segments"] if s["accepted"]]
+    return len(segments), sum(s["end"] - s["start"] for s in segments)
+
+
+def rows(state: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per evaluated checkpoint: the initial policy, then each round's update."""
+    out = [{"round": "initial", "eval": state["phases"]["eval0"], "checkpoint": state["phases"]["policy0"]}]
+    for record in state["rounds"]:
+        rollouts = record["collect"]["rollouts"]
+        statuses = {s: sum(r["status"] == s for r in rollouts) for s in
+                    ("complete", "incomplete", "discarded", "failed-infrastructure")}
+        segments, frames = _retained(rollouts)
+        out.append({"round": record["round"], "eval": record["eval"], "checkpoint": record["update"],
+                    "statuses": statuses, "retained_segments": segments, "retained_frames": frames,
+                    "collect_s": record["collect"]["wall_s"], "update_s": record["update"].get("wall_s"),
+                    "eval_s": record["eval"].get("wall_s"), "control_hz": record["collect"].get("control_hz"),
+                    "audit": record["audit"]})
+    return out
+
+
+def _ci(estimate: dict[str, Any]) -> str:
+    low, high = estimate["ci95"]
+    return f"{estimate['mean']:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def write(state: dict[str, Any], config: dict[str, Any], out: Path) -> dict[str, Any]:
+    table = rows(state)
+    success = [r["eval"]["success"]["mean"] for r in table]
+    progress = [r["eval"]["progress"]["mean"] for r in table]
+    results = {"config": config, "rounds": table, "plateau": {"success": plateau(success),
+                                                              "progress": plateau(progress)},
+               "initial_success": success[0], "final_success": success[-1],
+               "value_trigger_audit": state["phases"]["value"].get("trigger_audit"),
+               "phase_wall_s": {k: v.get("wall_s") for k, v in state["phases"].items() if isinstance(v, dict)}}
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    _plot(table, out / "unaided.png", config)
+    (out / "report.md").write_text(_markdown(results, config))
+    return results
+
+
+def _plot(table: list[dict[str, Any]], path: Path, config: dict[str, Any]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = list(range(len(table)))
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)
+    for metric, colour in (("success", "tab:blue"), ("progress", "tab:orange")):
+        mean = [r["eval"][metric]["mean"] for r in table]
+        low = [r["eval"][metric]["ci95"][0] for r in table]
+        high = [r["eval"][metric]["ci95"][1] for r in table]
+        ax.plot(x, mean, marker="o", color=colour, label=f"unaided {metric}")
+        ax.fill_between(x, low, high, color=colour, alpha=0.2)
+    ax.set_xticks(x, ["init"] + [str(r["round"]) for r in table[1:]])
+    ax.set_xlabel("update round")
+    ax.set_ylim(-0.02, 1.02)
+    n = table[0]["eval"]["success"]["n"]
+    ax.set_title(f"{config['task']} ({config['obs_mode']} config): task policy alone, N={n}, 95% CI")
+    ax.legend(loc="upper left")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _markdown(results: dict[str, Any], config: dict[str, Any]) -> str:
+    table = results["rounds"]
+    n = table[0]["eval"]["success"]["n"]
+    lines = [
+        f"# skillshot improve: {config['task']}",
+        "",
+        f"Observation config `{config['obs_mode']}`"
+        + (" (object poses as policy input: a robomimic-style stand-in for perception)."
+           if config["obs_mode"] == "state" else "."),
+        f"{config['n_demos']} expert demos in D_0, {config['rollouts']} shooting rollouts per round, "
+        f"judge `{config['judge']}`. Unaided evaluation: the task policy alone on {n} fixed seeds disjoint from "
+        "demonstration and collection seeds; 95 % bootstrap confidence intervals.",
+        "",
+        "| round | unaided success | temporal progress | rollouts (complete / incomplete / discarded / infra) "
+        "| repairs retained (segments, frames) | collect / update / eval s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in table:
+        if r["round"] == "initial":
+            lines.append(f"| initial | {_ci(r['eval']['success'])} | {_ci(r['eval']['progress'])} | - | - | - |")
+            continue
+        s = r["statuses"]
+        lines.append(
+            f"| {r['round']} | {_ci(r['eval']['success'])} | {_ci(r['eval']['progress'])} | "
+            f"{s['complete']} / {s['incomplete']} / {s['discarded']} / {s['failed-infrastructure']} | "
+            f"{r['retained_segments']}, {r['retained_frames']} | "
+            f"{r['collect_s']:.0f} / {r['update_s'] or 0:.0f} / {r['eval_s'] or 0:.0f} |")
+    lines += ["", f"Plateau (best of the last three evaluations): success {results['plateau']['success']:.2f}, "
+              f"progress {results['plateau']['progress']:.2f}.", "", "![unaided](unaided.png)", "",
+              "## Audit against sim ground truth", "",
+              "| round | triggers | judge stage accuracy | trials | skill repair success | judge verify accuracy "
+              "| judge completion accuracy | control rate (Hz) |", "|---|---|---|---|---|---|---|---|"]
+    fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    for r in table[1:]:
+        a = r["audit"]
+        lines.append(f"| {r['round']} | {a['triggers']} | {fmt(a['judge_stage_accuracy'])} | {a['trials']} | "
+                     f"{fmt(a['skill_repair_success'])} | {fmt(a['judge_verify_accuracy'])} | "
+                     f"{fmt(a['judge_completion_accuracy'])} | {r['control_hz']} |")
+    trig = results.get("value_trigger_audit") or {}
+    if trig.get("held_out_episodes"):
+        lines += ["", f"Value-model triggers on {trig['held_out_episodes']} held-out labelled episodes: "
+                  f"accuracy {fmt(trig['accuracy'])}, precision {fmt(trig['precision'])}, recall {fmt(trig['recall'])}, "
+                  f"failures caught within a horizon {fmt(trig['failures_caught'])}, "
+                  f"false-alarm episodes {fmt(trig['false_alarm_episodes'])}."]
+    lines += ["", "## Wall-clock per phase (s)", "", "| phase | s |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in results["phase_wall_s"].items() if v is not None]
+    return "\n".join(lines) + "\n"
