@@ -9,7 +9,8 @@ what a failing policy leaves behind:
 * ``offset`` -- the stage's expert runs with a constant 1.5-3 cm aiming error (half-grasped or
   pushed-over objects, a handle grasped off-centre),
 * ``early_release`` -- the stage's expert runs, then the gripper opens at a random moment once the
-  object is held (a dropped cube or tape, a handle let go mid-pull),
+  object is held (a dropped cube or tape, a handle let go mid-pull); for a primitive that holds
+  nothing (pushing a drawer shut) it degrades to ``abort``,
 * ``abort`` -- the stage's expert stops part-way (a half-open drawer, a cube held in mid-air).
 
 The fault is rerolled (up to ``MAX_ATTEMPTS``) unless it leaves ``stage_index`` as the stage to
@@ -45,8 +46,8 @@ def reach_stage(env, stage_index: int, rng: np.random.Generator) -> bool:
     return False
 
 
-def inject_fault(env, stage_index: int, fault: str, rng: np.random.Generator) -> int:
-    """Apply ``fault`` from the current state; returns the number of control steps it took."""
+def inject_fault(env, stage_index: int, fault: str, rng: np.random.Generator) -> tuple[str, int]:
+    """Apply ``fault`` from the current state; returns (the fault actually applied, control steps)."""
     task = env.task
     if fault == "displace":
         steps = int(rng.integers(8, 25))
@@ -56,12 +57,15 @@ def inject_fault(env, stage_index: int, fault: str, rng: np.random.Generator) ->
         ]).astype(np.float32)
         for _ in range(steps):
             env.step(goal)
-        return steps
+        return fault, steps
     expert = make_stage_expert(task, stage_index, rng)
     steps = int(rng.integers(5, MAX_FAULT_STEPS))
     angle = rng.uniform(0.0, 2 * np.pi)
     offset = rng.uniform(0.015, 0.03) * np.array([np.cos(angle), np.sin(angle), 0.0])
-    target_group = task.group[task.stages[stage_index].target]
+    held = task.stages[stage_index].held_group
+    if fault == "early_release" and not held:
+        fault = "abort"  # a primitive that holds nothing (pushing) can only be interrupted
+    target_group = task.group.get(held, -1)
     held_steps, release_after = 0, int(rng.integers(1, 12))
     for k in range(MAX_FAULT_STEPS + 40):
         action = expert.act()
@@ -73,11 +77,11 @@ def inject_fault(env, stage_index: int, fault: str, rng: np.random.Generator) ->
                 action[6] = MAX_WIDTH
                 for _ in range(int(rng.integers(3, 8))):  # let it fall
                     env.step(np.clip(action, env.action_space.low, env.action_space.high))
-                return k + 1
+                return fault, k + 1
         env.step(np.clip(action, env.action_space.low, env.action_space.high))
         if fault != "early_release" and k + 1 >= steps:
-            return k + 1
-    return MAX_FAULT_STEPS + 40
+            return fault, k + 1
+    return fault, MAX_FAULT_STEPS + 40
 
 
 def make_stage_start(env, stage_index: int, seed: int, fault: str | None = None) -> dict[str, Any]:
@@ -96,8 +100,7 @@ def make_stage_start(env, stage_index: int, seed: int, fault: str | None = None)
         raise RuntimeError(f"expert did not reach stage {stage_index} of {env.task.name} from seed {seed}")
     start = env.snapshot()
     for attempt in range(1, MAX_ATTEMPTS + 1):
-        chosen = fault or str(rng.choice(FAULTS))  # a free choice is rerolled with the fault
-        steps = inject_fault(env, stage_index, chosen, rng)
+        chosen, steps = inject_fault(env, stage_index, fault or str(rng.choice(FAULTS)), rng)
         # usable: this stage needs redoing and the earlier ones still hold (else it is another stage's repair)
         if env.monitor.stage_index == stage_index or attempt == MAX_ATTEMPTS:
             break

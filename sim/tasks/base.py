@@ -42,6 +42,11 @@ class Stage:
     description: str  # one line a foundation-model judge can read
     target: str  # the object the primitive acts on
     support: str = ""  # where it goes (place primitives)
+    held: str | None = None  # contact group the primitive grasps (default: target; "" for none)
+
+    @property
+    def held_group(self) -> str:
+        return self.target if self.held is None else self.held
 
 
 def failure_event(kind: str, step: int, time: float, detail: str) -> dict[str, Any]:

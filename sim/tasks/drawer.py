@@ -113,9 +113,10 @@ class Drawer(Task):
     instruction: ClassVar[str] = "open the drawer, put the roll of tape inside, then close the drawer"
     time_limit_s: ClassVar[float] = 45.0
     stages: ClassVar[tuple[Stage, ...]] = (
-        Stage("open_drawer", "open_drawer", "grasp the drawer handle and pull the drawer open", "drawer"),
+        Stage("open_drawer", "open_drawer", "grasp the drawer handle and pull the drawer open", "drawer",
+              held="handle"),
         Stage("place_tape", "place", "pick up the roll of tape and put it inside the open drawer", "tape", "drawer"),
-        Stage("close_drawer", "close_drawer", "push the drawer closed with the tape inside", "drawer"),
+        Stage("close_drawer", "close_drawer", "push the drawer closed with the tape inside", "drawer", held=""),
     )
     objects_names: ClassVar[tuple[str, ...]] = (
         "tape_x", "tape_y", "tape_z", "tape_qw", "tape_qx", "tape_qy", "tape_qz",

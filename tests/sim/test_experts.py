@@ -89,3 +89,19 @@ def test_demonstrators_vary_like_people():
         assert env.monitor.success
     n = min(lengths)
     assert lengths[0] != lengths[1] or not np.allclose(paths[0][:n], paths[1][:n])
+
+
+def test_letting_go_of_the_handle_leaves_a_half_open_drawer():
+    env = Env("drawer", cameras=())
+    from sim.experts.perturb import make_stage_start
+
+    info = make_stage_start(env, 0, seed=2, fault="early_release")
+    assert info["fault"] == "early_release" and not info["stage_done"]
+    assert not env.physics.is_grasped(env.task.group["handle"])
+
+
+def test_a_push_cannot_be_released_so_it_is_aborted():
+    from sim.experts.perturb import make_stage_start
+
+    info = make_stage_start(Env("drawer", cameras=()), 2, seed=2, fault="early_release")
+    assert info["fault"] == "abort"
