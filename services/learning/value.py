@@ -9,6 +9,7 @@ when V < tau (``value_threshold``, 0 by default, midway between the +-0.5 target
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -20,7 +21,14 @@ from torch import nn
 from services.learning.base import LearnedModel
 from services.learning.config import ValueModelConfig
 from services.learning.encoders import mlp
-from services.learning.features import ACTION, POST_CHUNK_STATE, STATE, VALUE_TARGET, SpecMismatch
+from services.learning.features import (
+    ACTION,
+    POST_CHUNK_STATE,
+    STATE,
+    VALUE_TARGET,
+    ObservationSpec,
+    SpecMismatch,
+)
 from services.learning.flow import FlowHead
 
 
@@ -31,6 +39,28 @@ class ValueEstimate:
     value: np.ndarray  # float32 [B]: mean predicted value
     post_chunk_state: np.ndarray  # float32 [B, P]: mean predicted proprio after the chunk
     trigger: np.ndarray  # bool [B]: value < threshold
+
+
+class ChunkCritic(ABC):
+    """Anything that scores (observation, proposed chunk) pairs: the local model or a network client.
+
+    Contract: observations are the sim's (with ``instruction``), chunks float32 ``[B, horizon, action_dim]``
+    as a :class:`~services.learning.policy.ChunkPolicy` returns them; a mismatch with :attr:`spec` raises
+    :class:`SpecMismatch` naming the field. ``noise`` (``[B, value_samples, proprio_dim + 1]``) fixes the
+    estimate; ``None`` draws it from the implementation's seeded generator.
+    """
+
+    @property
+    @abstractmethod
+    def spec(self) -> ObservationSpec: ...
+
+    @abstractmethod
+    def score_batch(self, observations: Sequence[Mapping[str, Any]], chunks: np.ndarray,
+                    noise: np.ndarray | None = None) -> ValueEstimate: ...
+
+    def score(self, obs: Mapping[str, Any], chunk: np.ndarray, noise: np.ndarray | None = None) -> ValueEstimate:
+        batch_noise = None if noise is None else np.asarray(noise, dtype=np.float32)[None]
+        return self.score_batch([obs], np.asarray(chunk, dtype=np.float32)[None], batch_noise)
 
 
 class ActionChunkEncoder(nn.Module):
@@ -46,7 +76,7 @@ class ActionChunkEncoder(nn.Module):
         return self.mix((self.tokens(chunk) + self.positions).flatten(1))
 
 
-class ValueModel(LearnedModel):
+class ValueModel(LearnedModel, ChunkCritic):
     kind = "value"
     config_class = ValueModelConfig
     config: ValueModelConfig
@@ -95,7 +125,3 @@ class ValueModel(LearnedModel):
         if len(batch[ACTION]) != len(observations):
             raise SpecMismatch(ACTION, f"{len(batch[ACTION])} chunks for {len(observations)} observations")
         return self.score_features(batch, noise)
-
-    def score(self, obs: Mapping[str, Any], chunk: np.ndarray, noise: np.ndarray | None = None) -> ValueEstimate:
-        batch_noise = None if noise is None else np.asarray(noise, dtype=np.float32)[None]
-        return self.score_batch([obs], np.asarray(chunk, dtype=np.float32)[None], batch_noise)

@@ -9,6 +9,7 @@ from learning_helpers import OBJECTS_DIM, PROPRIO, TASKS, quick_train_config
 from services.learning import (
     ArrayWindows,
     ScoredEpisode,
+    SpecMismatch,
     ValueModel,
     ValueModelConfig,
     load_checkpoint,
@@ -19,6 +20,7 @@ from services.learning import (
     value_windows,
 )
 from services.learning.features import ACTION, ACTION_IS_PAD, OBJECTS, POST_CHUNK_STATE, STATE, VALUE_TARGET
+from services.learning.train import stats_from_windows
 
 H = 16
 
@@ -107,3 +109,15 @@ def test_trigger_report_against_ground_truth():
     missed = ScoredEpisode(length=64, failure_steps=(40,), chunk_starts=np.array([0, 48]), values=np.array([0.5, -0.5]))
     assert trigger_report([missed], horizon=H).failures_caught == 0.0  # a trigger after the failure is too late
     assert np.isnan(trigger_report([clean], horizon=H).failures_caught)
+
+
+def test_value_model_refuses_a_chunk_of_the_wrong_shape():
+    rng = np.random.default_rng(0)
+    episode, failure = _episode(40, rng, fails=False)
+    model = ValueModel(ValueModelConfig(proprio_dim=PROPRIO, objects_dim=OBJECTS_DIM, text_encoder="hashed"))
+    model.set_stats(stats_from_windows(value_windows(episode, TASKS[0], failure, H)))
+    obs = {"cameras": {}, "state": {"proprio": episode[STATE][0], "objects": episode[OBJECTS][0]},
+           "instruction": TASKS[0]}
+    assert model.score(obs, episode[ACTION][:H]).value.shape == (1,)
+    with pytest.raises(SpecMismatch, match="action"):
+        model.score(obs, episode[ACTION][:8])
