@@ -14,7 +14,13 @@ class CameraRenderer:
     def __init__(self, physics: Physics, resolution: tuple[int, int]) -> None:
         self.physics = physics
         height, width = resolution
-        self._renderer = mujoco.Renderer(physics.model, height=height, width=width)
+        try:
+            self._renderer = mujoco.Renderer(physics.model, height=height, width=width)
+        except mujoco.FatalError as err:
+            raise RuntimeError(
+                f"offscreen rendering unavailable ({err}); on a headless machine set MUJOCO_GL=egl, or import "
+                "sim before mujoco (MuJoCo picks its GL backend at import). cameras=() runs without rendering."
+            ) from err
 
     def render(self, camera: str) -> np.ndarray:
         """uint8[H, W, 3] image of the current state seen from ``camera``."""
