@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from shared.errors import WireError
+
 STATE = "observation.state"
 OBJECTS = "observation.environment_state"
 IMAGE_PREFIX = "observation.images."
@@ -30,13 +32,22 @@ def image_key(camera: str) -> str:
     return IMAGE_PREFIX + camera
 
 
-class SpecMismatch(ValueError):
-    """An observation or window does not match what the model expects; ``field`` names the offending part."""
+def observation_field(feature: str) -> str:
+    """Where a feature lives in a sim observation (``observation.state`` -> ``state.proprio``)."""
+    if feature.startswith(IMAGE_PREFIX):
+        return "cameras." + feature[len(IMAGE_PREFIX):]
+    return {STATE: "state.proprio", OBJECTS: "state.objects", TASK: "instruction"}.get(feature, feature)
+
+
+class SpecMismatch(WireError):
+    """An observation or window does not match what the model expects; ``field`` names the offending part.
+
+    A :class:`~shared.errors.WireError` (so a ``ValueError``): a server replies to it as to any request that
+    failed validation, with the field.
+    """
 
     def __init__(self, field: str, problem: str):
-        self.field = field
-        self.problem = problem
-        super().__init__(f"{field}: {problem}")
+        super().__init__(problem, field)
 
 
 @dataclass(frozen=True)
@@ -58,29 +69,30 @@ class ObservationSpec:
                 "objects_dim": self.objects_dim, "action_dim": self.action_dim, "horizon": self.horizon,
                 "n_action_steps": self.n_action_steps}
 
-    def check_features(self, features: Mapping[str, Any], batched: bool = False) -> None:
-        """Raise :class:`SpecMismatch` naming the first feature whose presence, dtype, shape or finiteness is wrong."""
-        lead = 1 if batched else 0
+    def check_features(self, features: Mapping[str, Any]) -> None:
+        """Raise :class:`SpecMismatch` naming (as the observation field, e.g. ``cameras.wrist``) the first
+        feature whose presence, dtype, shape or finiteness is wrong."""
         expected: dict[str, tuple[tuple[int, ...], str]] = {STATE: ((self.proprio_dim,), "float")}
         if self.objects_dim:
             expected[OBJECTS] = ((self.objects_dim,), "float")
         for camera, shape in self.cameras.items():
             expected[image_key(camera)] = (tuple(shape), "uint8")
         for name, (shape, kind) in expected.items():
+            field = observation_field(name)
             if name not in features:
-                raise SpecMismatch(name, f"missing (expected {kind} array of shape {shape})")
+                raise SpecMismatch(field, f"missing (expected {kind} array of shape {shape})")
             value = np.asarray(features[name])
-            if value.shape[lead:] != shape:
-                raise SpecMismatch(name, f"shape {value.shape[lead:]} != expected {shape}")
+            if value.shape != shape:
+                raise SpecMismatch(field, f"shape {value.shape} != expected {shape}")
             if kind == "uint8" and value.dtype != np.uint8:
-                raise SpecMismatch(name, f"dtype {value.dtype} != uint8")
+                raise SpecMismatch(field, f"dtype {value.dtype} != uint8")
             if kind == "float":
                 if not np.issubdtype(value.dtype, np.floating):
-                    raise SpecMismatch(name, f"dtype {value.dtype} is not floating point")
+                    raise SpecMismatch(field, f"dtype {value.dtype} is not floating point")
                 if not np.isfinite(value).all():
-                    raise SpecMismatch(name, "contains NaN or inf")
-        if TASK not in features:
-            raise SpecMismatch(TASK, "missing instruction text")
+                    raise SpecMismatch(field, "contains NaN or inf")
+        if not isinstance(features.get(TASK), str):
+            raise SpecMismatch("instruction", "missing instruction text")
 
 
 def observation_to_features(obs: Mapping[str, Any], instruction: str | None = None) -> dict[str, Any]:

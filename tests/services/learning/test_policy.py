@@ -8,7 +8,6 @@ import torch
 from learning_helpers import HORIZON, TASKS, make_windows, observation_of, quick_train_config, small_config
 
 from services.learning import FlowPolicy, SkillModel, SpecMismatch, train
-from services.learning.features import STATE
 from services.learning.train import stats_from_windows
 
 
@@ -72,7 +71,7 @@ def test_observation_not_matching_spec_is_refused():
     policy = _policy()
     obs = observation_of(make_windows(2), 0)
     bad = {**obs, "state": {**obs["state"], "proprio": np.zeros(5, np.float32)}}
-    with pytest.raises(SpecMismatch, match=STATE):
+    with pytest.raises(SpecMismatch, match="state.proprio"):
         policy.sample(bad)
     nan = {**obs, "state": {**obs["state"], "proprio": np.full(9, np.nan, np.float32)}}
     with pytest.raises(SpecMismatch, match="NaN"):
@@ -94,7 +93,7 @@ def test_rgb_configs_run_on_96px_images(obs_mode, tmp_path):
     chunk = result.model.sample(obs)
     assert chunk.shape == (HORIZON, 7) and np.isfinite(chunk).all()
     assert result.model.spec.cameras == {"front": (96, 96, 3), "wrist": (96, 96, 3)}
-    with pytest.raises(SpecMismatch, match="observation.images.wrist"):
+    with pytest.raises(SpecMismatch, match="cameras.wrist"):
         result.model.sample({**obs, "cameras": {"front": obs["cameras"]["front"]}})
 
 
