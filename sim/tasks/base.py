@@ -63,6 +63,8 @@ class Task(ABC):
     stages: ClassVar[tuple[Stage, ...]]
     objects_names: ClassVar[tuple[str, ...]]  # layout of ``objects_state``
     graspable: ClassVar[tuple[str, ...]]  # contact groups the gripper may pick up
+    # what a closing gripper may be aiming at (a missed grasp next to one is a failure event)
+    grasp_targets: ClassVar[tuple[str, ...] | None] = None  # default: graspable
 
     def __init__(self) -> None:
         self.physics: Physics | None = None
@@ -190,7 +192,8 @@ class Task(ABC):
                 tr[f"off_table_{name}"] = True
                 events.append(failure_event("object_dropped", step, t, f"{name} fell off the table"))
         if width < MISSED_GRASP_WIDTH and tr["missed_armed"] and p.last_width_command < MISSED_GRASP_WIDTH:
-            near = [n for n in self.graspable if math.dist(self.object_position(n), ee) < MISSED_GRASP_REACH]
+            targets = self.graspable if self.grasp_targets is None else self.grasp_targets
+            near = [n for n in targets if math.dist(self.object_position(n), ee) < MISSED_GRASP_REACH]
             if near:
                 events.append(failure_event("missed_grasp", step, t, f"fingers closed on nothing next to {near[0]}"))
             tr["missed_armed"] = False

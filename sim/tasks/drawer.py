@@ -123,6 +123,7 @@ class Drawer(Task):
         "drawer_opening", "drawer_velocity", "handle_x", "handle_y", "handle_z",
     )
     graspable: ClassVar[tuple[str, ...]] = ("tape",)
+    grasp_targets: ClassVar[tuple[str, ...]] = ("tape", "handle")
 
     def mjcf(self) -> tuple[str, str]:
         return _ASSETS_XML, _cabinet_xml() + _drawer_xml() + _TAPE_XML
@@ -203,8 +204,8 @@ class Drawer(Task):
 
     # ------------------------------------------------------------ expert geometry
     def object_position(self, name: str) -> np.ndarray:
-        if name == "drawer":
-            return self.handle_position()
+        if name in ("drawer", "handle"):
+            return self.physics.data.site_xpos[self._handle_site]
         return super().object_position(name)
 
     def _tape_on_side(self) -> bool:

@@ -90,3 +90,12 @@ def test_blocked_drawer_while_pushing_is_jammed(env):
         assert "drawer_jammed" in kinds
     finally:
         env.physics.model.dof_damping[dof] = damping
+
+
+def test_closing_above_the_handle_is_a_missed_grasp(env):
+    _arrange(env, 0.0, (0.2, -0.1, TAPE_HALF_HEIGHT))
+    beside = env.task.handle_position() + [0.0, 0.0, 0.035]  # closing just above the bar
+    for width in [0.045] * 10 + [0.0] * 6:
+        env.step(np.array([*beside, 0.0, 0.0, np.pi / 2, width], dtype=np.float32))
+    kinds = [e["kind"] for e in env.privileged_state()["failure_events"]]
+    assert "missed_grasp" in kinds
