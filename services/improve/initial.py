@@ -22,6 +22,10 @@ from sim.features import build_features, frame_from
 from sim.registry import TASKS
 
 N_EXEC = 8
+# A policy that neither fails visibly nor advances a stage for this long has failed too (it wanders or
+# dithers): the value model must learn to flag that, so such episodes get a ground-truth "no progress"
+# failure. Longer than any skill needs for its stage (< 6 s in the expert demos).
+NO_PROGRESS_S = 8.0
 
 
 def _exists(path: Path) -> bool:
@@ -73,18 +77,26 @@ def labelled_rollouts(task: str, policy_path: str, out: Path, seeds: list[int], 
             writer.begin_episode(task=env.task.instruction, kind="eval",
                                  meta={"seed": seed, "purpose": "value-labels", "policy": policy.checkpoint_id})
             done = False
+            stage, stage_since, stuck = env.monitor.stage_index, 0, []
             while not done:
                 chunk = policy.sample({**obs, "instruction": env.task.instruction})
                 for action in np.asarray(chunk, np.float32)[:N_EXEC]:
                     writer.add_frame(frame_from(obs, action, env.monitor.stage_index, "policy"))
                     obs, _, terminated, truncated, _ = env.step(action)
                     done = terminated or truncated
+                    if env.monitor.stage_index != stage:
+                        stage, stage_since = env.monitor.stage_index, env.step_count
+                    elif (env.step_count - stage_since) * env.control_dt >= NO_PROGRESS_S and not done:
+                        stuck.append({"kind": "no_progress", "step": env.step_count,
+                                      "detail": f"stage {stage} not completed for {NO_PROGRESS_S:.0f} s"})
+                        stage_since = env.step_count  # report again only after another full period
                     if done:
                         break
             truth = env.privileged_state()
-            failures += int(bool(truth["failure_events"]))
+            events = sorted(truth["failure_events"] + stuck, key=lambda e: e["step"])
+            failures += int(bool(events))
             writer.commit_episode(outcome={"success": truth["success"], "progress": truth["progress"],
-                                           "failure_events": truth["failure_events"]})
+                                           "failure_events": events})
     finally:
         writer.close()
         env.close()

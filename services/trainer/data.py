@@ -83,7 +83,18 @@ class MixedWindows:
         return window
 
 
-def policy_windows(parts: Sequence[DataPart], horizon: int, images: bool) -> tuple[MixedWindows, DatasetReader]:
+def in_memory(windows: Any, source: int):
+    """State-only windows as arrays: the trainer then draws a batch with one index per feature."""
+    from services.learning import ArrayWindows
+    from services.learning.features import collate
+
+    batch = collate([windows[i] for i in range(len(windows))])
+    tasks = batch.pop("task")
+    batch["source"] = np.full(len(windows), source, np.int64)
+    return ArrayWindows({k: v for k, v in batch.items() if isinstance(v, np.ndarray)}, tasks)
+
+
+def policy_windows(parts: Sequence[DataPart], horizon: int, images: bool) -> tuple[Any, DatasetReader]:
     """Windows for a policy or skill model, plus a reader over all parts (for normalisation stats)."""
     readers = [DatasetReader(p.path) for p in parts]
     windows = []
@@ -91,7 +102,18 @@ def policy_windows(parts: Sequence[DataPart], horizon: int, images: bool) -> tup
         chosen = [i for i, ep in enumerate(reader.episodes) if part.keeps(i, ep)]
         windows.append(reader.windows(horizon=horizon, episodes=chosen, images=images,
                                       accepted_repairs_only=part.take == "repairs"))
-    return MixedWindows(windows, [p.weight for p in parts]), DatasetReader.merge([p.path for p in parts])
+    merged = DatasetReader.merge([p.path for p in parts])
+    weights = [p.weight for p in parts]
+    if images:
+        return MixedWindows(windows, weights), merged
+    from services.learning import ArrayWindows
+
+    used = [(i, w) for i, w in enumerate(windows) if len(w)]
+    if not used:
+        raise ValueError("every part of the training mix is empty")
+    mixed = ArrayWindows.concatenate([in_memory(w, i) for i, w in used])
+    mixed.sample_weights = np.concatenate([np.full(len(w), weights[i] / len(w)) for i, w in used])
+    return mixed, merged
 
 
 def failure_steps(episode: Mapping[str, Any]) -> list[int]:
