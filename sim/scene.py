@@ -27,9 +27,9 @@ PAD_FRICTION = "1.0 0.02 0.0005"  # sliding, torsional, rolling
 # squeeze a pad through it (the pads' priority makes these the contact's parameters).
 PAD_SOLREF = "0.004 1"
 PAD_SOLIMP = "0.95 0.99 0.001"
-FRONT_CAMERA_POS = np.array([0.78, 0.0, 0.62])
-FRONT_CAMERA_TARGET = np.array([0.0, 0.0, 0.02])
-FRONT_CAMERA_FOVY = 45.0
+FRONT_CAMERA_POS = np.array([0.72, 0.0, 0.7])
+FRONT_CAMERA_TARGET = np.array([0.0, 0.0, 0.06])
+FRONT_CAMERA_FOVY = 42.0
 WRIST_CAMERA_FOVY = 75.0
 GRIPPER_HOME = (0.0, 0.0, 0.25)
 # Software (llvmpipe/EGL) rendering cost is dominated by the shadow map: 512 keeps ~150 frames/s per
