@@ -23,7 +23,7 @@ from pathlib import Path
 
 from shared.bus import DEFAULT_ROUTER_PORT, Bus, BusConfig
 from shared.messages import Command, Reply
-from shared.service import info_key
+from shared.service import PARENT_ENV, info_key
 from shared.services import ROUTER, SERVICES
 
 STOP_GRACE_S = 5.0
@@ -79,7 +79,7 @@ class Stack:
             log_dir.mkdir(parents=True, exist_ok=True)
 
     def start(self, name: str, cmd: list[str], width: int) -> Launched:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
         process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                    env=env, start_new_session=True)
         child = Launched(name, SERVICES[name].instance, process)

@@ -159,6 +159,22 @@ def info_key(bus: Bus, role: str, instance: str) -> str:
     return bus.keys.service_op(role, instance, "info")
 
 
+PARENT_ENV = "SKILLSHOT_PARENT_PID"
+
+
+def _die_with_parent() -> None:
+    """Started by a launcher (which sets SKILLSHOT_PARENT_PID): get SIGTERM if it dies, even by kill -9."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() != int(parent):  # the launcher died before we asked
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def run_service(service_cls: type[Service], config_cls: type[ServiceConfig],
                 argv: list[str] | None = None) -> int:
     """Parse config, join the bus, serve until SIGINT/SIGTERM, close cleanly. Returns an exit code."""
@@ -172,6 +188,7 @@ def run_service(service_cls: type[Service], config_cls: type[ServiceConfig],
                         format=f"%(asctime)s {service_cls.role}/{config.instance} %(levelname)s %(message)s")
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    _die_with_parent()
     try:
         with Bus(config.bus_config(), config.run_id) as bus:
             service = service_cls(config, bus)

@@ -55,3 +55,18 @@ def test_status_lists_live_services_of_a_running_stack(processes, run_id, port):
     time.sleep(0.2)
     result = skillshot("status", "--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}", "--timeout", "0.5")
     assert result.returncode == 1
+
+
+def test_services_stop_when_the_launcher_is_killed(processes, run_id, port):
+    up = processes.start("-m", "shared.cli", "up", "--run-id", run_id, "--port", str(port), "--services",
+                         "router,sim")
+    processes.wait_for_line(up, "Ctrl-C stops the stack", timeout=60)
+    up.kill()  # SIGKILL: the launcher cannot clean up; its children must notice and stop by themselves
+    up.wait()
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline:
+        leftovers = subprocess.run(["pgrep", "-f", f"--run-id {run_id}"], capture_output=True, text=True).stdout
+        if not leftovers.strip():
+            break
+        time.sleep(0.2)
+    assert not leftovers.strip(), f"services outlived their launcher: {leftovers}"
