@@ -160,6 +160,21 @@ class ArrayWindows:
         return batch
 
     @classmethod
+    def from_episode(cls, episode: Mapping[str, np.ndarray], task: str, horizon: int, stride: int = 1,
+                     source: int = 0) -> ArrayWindows:
+        """Windows of one in-memory episode (``observation.*`` ``[T, ...]``, ``action [T, A]``), one every
+        ``stride`` steps, as the dataset reader builds them: the chunk ``action[t : t + H]`` padded past the
+        episode's end with its last action and flagged in ``action_is_pad``."""
+        actions = np.asarray(episode[ACTION], dtype=np.float32)
+        starts = np.arange(0, len(actions), stride)
+        steps = starts[:, None] + np.arange(horizon)[None, :]
+        arrays = {key: np.asarray(value)[starts] for key, value in episode.items() if key.startswith("observation.")}
+        arrays[ACTION] = actions[np.minimum(steps, len(actions) - 1)]
+        arrays[ACTION_IS_PAD] = steps >= len(actions)
+        arrays[SOURCE] = np.full(len(starts), source, dtype=np.int64)
+        return cls(arrays, [task] * len(starts))
+
+    @classmethod
     def from_windows(cls, windows: Sequence[Mapping[str, Any]]) -> ArrayWindows:
         """Copy any window dataset (e.g. ``shared.dataset``'s) into memory: one pass instead of one Python
         dict per window per batch. Meant for state windows; camera windows are ~55 KB each."""

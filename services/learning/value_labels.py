@@ -14,9 +14,7 @@ import numpy as np
 
 from services.learning.features import (
     ACTION,
-    ACTION_IS_PAD,
     POST_CHUNK_STATE,
-    SOURCE,
     STATE,
     VALUE_TARGET,
     ArrayWindows,
@@ -49,19 +47,13 @@ def value_windows(episode: Mapping[str, np.ndarray], task: str, failure_steps: S
     A window at step t holds the observation at t, the executed chunk ``action[t : t + H]`` (padded by
     repeating the last action, LeRobot-style), the target at t and the proprio at ``min(t + H, T - 1)``.
     """
-    actions = np.asarray(episode[ACTION], dtype=np.float32)
-    length = len(actions)
-    targets = value_targets(length, failure_steps, horizon)
+    length = len(episode[ACTION])
+    windows = ArrayWindows.from_episode(episode, task, horizon, stride, source)
     starts = np.arange(0, length, stride)
-    steps = starts[:, None] + np.arange(horizon)[None, :]
-    arrays = {key: np.asarray(value)[starts] for key, value in episode.items()
-              if key.startswith("observation.")}
-    arrays[ACTION] = actions[np.minimum(steps, length - 1)]
-    arrays[ACTION_IS_PAD] = steps >= length
-    arrays[VALUE_TARGET] = targets[starts]
-    arrays[POST_CHUNK_STATE] = np.asarray(episode[STATE], dtype=np.float32)[np.minimum(starts + horizon, length - 1)]
-    arrays[SOURCE] = np.full(len(starts), source, dtype=np.int64)
-    return ArrayWindows(arrays, [task] * len(starts))
+    windows.arrays[VALUE_TARGET] = value_targets(length, failure_steps, horizon)[starts]
+    post_chunk = np.minimum(starts + horizon, length - 1)
+    windows.arrays[POST_CHUNK_STATE] = np.asarray(episode[STATE], dtype=np.float32)[post_chunk]
+    return windows
 
 
 @dataclass(frozen=True)
