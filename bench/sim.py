@@ -8,8 +8,8 @@ In one run, per registered task:
 * offscreen rendering frames/s of each default camera at the default resolution,
 * the wall time of a 300-step expert demonstration with both cameras at 96 x 96 written through
   the dataset writer, as ``skillshot demos`` does (target <= 20 s),
-* lock-step over the bus: filled in by ``services.sim`` when it provides
-  ``services.sim.bench:lockstep_steps_per_second(task) -> float`` (the hook below).
+* lock-step over the bus (``services.sim.bench``): a sim service process driven one action per
+  request, against in-process ``Env.step`` in the same run (target >= 0.5 x).
 
 Prints a markdown table. Physics timings are CPU time, best of several interleaved repeats, to damp
 the noise of a shared machine; rendering and the demo are wall time.
@@ -18,7 +18,6 @@ the noise of a shared machine; rendering and the demo are wall time.
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 import tempfile
@@ -32,6 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from services.sim.bench import lockstep_rates  # noqa: E402
 from sim.env import Env  # noqa: E402
 from sim.experts.rollout import run_task_demo  # noqa: E402
 from sim.registry import TASKS  # noqa: E402
@@ -41,7 +41,6 @@ DEMO_STEPS = 300
 TRAJECTORY_STEPS = 150
 REPEATS = 9
 RENDER_FRAMES = 60
-LOCKSTEP_HOOK = "services.sim.bench:lockstep_steps_per_second"
 
 
 def _best(fn: Callable[[], float], repeats: int) -> float:
@@ -155,16 +154,6 @@ def demo_seconds(task: str, steps: int = DEMO_STEPS) -> tuple[float, float]:
     return elapsed, cpu
 
 
-def lockstep_hook(task: str) -> float | None:
-    """Lock-step steps/s over the bus, if the sim service provides the benchmark hook."""
-    module_name, func_name = LOCKSTEP_HOOK.split(":")
-    try:
-        func = getattr(importlib.import_module(module_name), func_name)
-    except (ImportError, AttributeError):
-        return None
-    return float(func(task))
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="one repeat, shorter trajectories")
@@ -183,20 +172,21 @@ def main(argv: list[str] | None = None) -> int:
         fps = render_fps(task)
         scale = 3 if args.quick else 1
         demo = tuple(x * scale for x in demo_seconds(task, DEMO_STEPS // scale))
-        bus = lockstep_hook(task)
+        bus = lockstep_rates(task)
         rows.append((task, env.physics.substeps, substeps / raw, substeps / stepped, raw / stepped, fps, demo, bus,
                      steps / stepped))
         env.close()
     print("\n| scene | substeps/step | raw mj_step (steps/s) | Env.step (substeps/s) | Env/raw (>= 0.8) "
           "| Env.step (control steps/s) | render front (fps) | render wrist (fps) | 300-step demo, 2x96² wall / CPU (s, <= 20) "
-          "| lock-step bus (steps/s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| lock-step bus, 1 action / 8 actions per request (steps/s) | bus / in-process Env.step (>= 0.5) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for task, sub, raw_rate, env_rate, ratio, fps, demo, bus, ctrl_rate in rows:
-        bus_text = f"{bus:.0f}" if bus is not None else "n/a (services.sim hook absent)"
         print(f"| {task} | {sub} | {raw_rate:,.0f} | {env_rate:,.0f} | {ratio:.2f} | {ctrl_rate:,.0f} "
-              f"| {fps['front']:.0f} | {fps['wrist']:.0f} | {demo[0]:.1f} / {demo[1]:.1f} | {bus_text} |")
-    ok = all(r[4] >= 0.8 and r[6][0] <= 20.0 for r in rows)
-    print(f"\ntargets {'met' if ok else 'NOT met'}: Env/raw >= 0.8, 300-step two-camera demo <= 20 s")
+              f"| {fps['front']:.0f} | {fps['wrist']:.0f} | {demo[0]:.1f} / {demo[1]:.1f} "
+              f"| {bus['bus']:,.0f} / {bus['bus_chunk8']:,.0f} | {bus['bus'] / bus['in_process']:.2f} |")
+    ok = all(r[4] >= 0.8 and r[6][0] <= 20.0 and r[7]["bus"] >= 0.5 * r[7]["in_process"] for r in rows)
+    print(f"\ntargets {'met' if ok else 'NOT met'}: Env/raw >= 0.8, 300-step two-camera demo <= 20 s, "
+          "lock-step bus >= 0.5 x in-process Env.step (wall time, interleaved)")
     return 0
 
 
