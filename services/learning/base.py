@@ -23,6 +23,7 @@ from services.learning.features import (
     STATE,
     TASK,
     ObservationSpec,
+    SpecMismatch,
     collate,
     image_key,
     observation_to_features,
@@ -138,4 +139,10 @@ class LearnedModel(nn.Module, ABC):
     @abstractmethod
     def loss(self, batch: Mapping[str, Any], rng: np.random.Generator) -> torch.Tensor:
         """Scalar training loss of a collated batch of windows."""
+
+    def require_features(self, batch: Mapping[str, Any], names: Sequence[str], hint: str = "") -> None:
+        """Fail on the first training batch, naming the feature, rather than deep inside a forward pass."""
+        for name in names:
+            if name not in batch:
+                raise SpecMismatch(name, f"training windows lack it{hint}")
 

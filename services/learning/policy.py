@@ -73,6 +73,7 @@ class FlowPolicy(LearnedModel, ChunkPolicy):
         return self.config.horizon, self.config.action_dim
 
     def loss(self, batch: Mapping[str, Any], rng: np.random.Generator) -> torch.Tensor:
+        self.require_features(batch, [ACTION])
         actions = self.tensor(batch[ACTION])
         if tuple(actions.shape[1:]) != self.chunk_shape:
             raise SpecMismatch(ACTION, f"window chunk shape {tuple(actions.shape[1:])} != model's {self.chunk_shape}")

@@ -98,6 +98,8 @@ class ValueModel(LearnedModel, ChunkCritic):
         return self.joint(torch.cat([self.encode(batch, augment_rng), chunk_features], dim=-1))
 
     def loss(self, batch: Mapping[str, Any], rng: np.random.Generator) -> torch.Tensor:
+        self.require_features(batch, [ACTION, VALUE_TARGET, POST_CHUNK_STATE],
+                              " (build value-model windows with value_labels.value_windows)")
         cond = self.condition(batch, augment_rng=rng)
         post_state = self.normalizer.normalize(STATE, self.tensor(batch[POST_CHUNK_STATE]))
         value = self.tensor(batch[VALUE_TARGET]).reshape(-1, 1)

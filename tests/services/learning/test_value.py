@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from learning_helpers import OBJECTS_DIM, PROPRIO, TASKS, quick_train_config
+from learning_helpers import OBJECTS_DIM, PROPRIO, TASKS, make_windows, quick_train_config
 
 from services.learning import (
     ArrayWindows,
@@ -121,3 +121,9 @@ def test_value_model_refuses_a_chunk_of_the_wrong_shape():
     assert model.score(obs, episode[ACTION][:H]).value.shape == (1,)
     with pytest.raises(SpecMismatch, match="action"):
         model.score(obs, episode[ACTION][:8])
+
+
+def test_training_a_value_model_on_policy_windows_names_what_is_missing(tmp_path):
+    config = ValueModelConfig(proprio_dim=PROPRIO, objects_dim=OBJECTS_DIM, text_encoder="hashed")
+    with pytest.raises(SpecMismatch, match="value.target: training windows lack it"):
+        train(make_windows(8), quick_train_config(steps=1), tmp_path, kind="value", model_config=config)
