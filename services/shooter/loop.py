@@ -39,7 +39,10 @@ AUDITED_EVENTS = ("select", "verify", "complete")
 class ShootingParams:
     """The loop's parameters (paper defaults; c = 16 on Coffee)."""
 
-    n_exec: int = 8  # actions executed from each H-step chunk before the next decision
+    n_exec: int = 8  # actions executed from each H-step chunk of the policy before the next decision
+    # Actions a skill executes per chunk between the critic's checks: short, so c checks come soon after a
+    # short-horizon skill has done its job and the judge verifies before the skill drifts past it.
+    skill_exec: int = 4
     tau: float = 0.0  # trigger threshold on the value
     consecutive_ok: int = 8  # c: non-negative checks of a skill before the judge verifies it
     max_skill_actions: int = 100  # M: a skill's action budget per trial
@@ -50,7 +53,7 @@ class ShootingParams:
     audit: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("n_exec", "consecutive_ok", "max_skill_actions"):
+        for name in ("n_exec", "skill_exec", "consecutive_ok", "max_skill_actions"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.max_retries < 0 or self.complete_check_every < 0:
@@ -213,7 +216,7 @@ class ShootingLoop:
                 chunk = np.asarray(self.skills.sample(skill, obs), np.float32)
                 value = self.critic.value(obs, chunk)
                 ok_streak = ok_streak + 1 if value >= p.tau else 0
-                n = min(p.n_exec, p.max_skill_actions - executed)
+                n = min(p.skill_exec, p.max_skill_actions - executed)
                 self._execute(ro, chunk[:n], skill, value, segment=segment.index, stage=stage)
                 executed += n
                 if ok_streak >= p.consecutive_ok:
