@@ -15,6 +15,7 @@ ARG BASE_IMAGE=python:3.11-slim-bookworm
 
 # --- deps: the virtual environment with every dependency (cached until pyproject/constraints change)
 FROM ${BASE_IMAGE} AS deps
+LABEL org.opencontainers.image.title="skillshot"
 ARG TORCH_SPEC="torch==2.13.0"
 ARG TORCH_INDEX="https://download.pytorch.org/whl/cpu"
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PIP_DEFAULT_TIMEOUT=120
@@ -37,6 +38,8 @@ RUN set -eu; \
 
 # --- the image: runtime libraries, the environment, the project (only this layer changes with the code)
 FROM ${BASE_IMAGE}
+LABEL org.opencontainers.image.title="skillshot" \
+      org.opencontainers.image.description="skillshot services: skillshot <service> --help"
 ENV PYTHONUNBUFFERED=1 \
     MUJOCO_GL=egl \
     PYOPENGL_PLATFORM=egl \
