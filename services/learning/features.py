@@ -78,19 +78,20 @@ class ObservationSpec:
         for camera, shape in self.cameras.items():
             expected[image_key(camera)] = (tuple(shape), "uint8")
         for name, (shape, kind) in expected.items():
-            field = observation_field(name)
+            # Both names: the observation field a client sent and the dataset feature it trains as.
+            field, label = observation_field(name), f"({name})"
             if name not in features:
-                raise SpecMismatch(field, f"missing (expected {kind} array of shape {shape})")
+                raise SpecMismatch(field, f"{label} missing (expected {kind} array of shape {shape})")
             value = np.asarray(features[name])
             if value.shape != shape:
-                raise SpecMismatch(field, f"shape {value.shape} != expected {shape}")
+                raise SpecMismatch(field, f"{label} shape {value.shape} != expected {shape}")
             if kind == "uint8" and value.dtype != np.uint8:
-                raise SpecMismatch(field, f"dtype {value.dtype} != uint8")
+                raise SpecMismatch(field, f"{label} dtype {value.dtype} != uint8")
             if kind == "float":
                 if not np.issubdtype(value.dtype, np.floating):
-                    raise SpecMismatch(field, f"dtype {value.dtype} is not floating point")
+                    raise SpecMismatch(field, f"{label} dtype {value.dtype} is not floating point")
                 if not np.isfinite(value).all():
-                    raise SpecMismatch(field, "contains NaN or inf")
+                    raise SpecMismatch(field, f"{label} contains NaN or inf")
         if not isinstance(features.get(TASK), str):
             raise SpecMismatch("instruction", "missing instruction text")
 
