@@ -44,8 +44,12 @@ class Stack3(Task):
         Stage("place_blue_on_red", "place", "place the blue cube on top of the red cube", "blue", "red"),
     )
     cubes: ClassVar[tuple[str, ...]] = ("green", "red", "blue")
+    # Pose of each cube, plus sin/cos of 4 x yaw: a cube looks the same every quarter turn, so this is
+    # the yaw a grasp depends on, continuous where the quaternion wraps (a state policy learns grasps
+    # from few demos only with it).
     objects_names: ClassVar[tuple[str, ...]] = tuple(
-        f"{c}_{f}" for c in ("green", "red", "blue") for f in ("x", "y", "z", "qw", "qx", "qy", "qz")
+        f"{c}_{f}" for c in ("green", "red", "blue")
+        for f in ("x", "y", "z", "qw", "qx", "qy", "qz", "sin4yaw", "cos4yaw")
     )
     graspable: ClassVar[tuple[str, ...]] = ("red", "blue", "green")
     # (upper, lower) pairs whose "on top" relation the task builds, in order
@@ -72,9 +76,11 @@ class Stack3(Task):
 
     def objects_state(self) -> np.ndarray:
         d = self.physics.data
-        return np.concatenate(
-            [np.concatenate([d.xpos[self.body(c)], d.xquat[self.body(c)]]) for c in self.cubes]
-        ).astype(np.float32)
+        parts = []
+        for c in self.cubes:
+            yaw4 = 4.0 * geometry.box_yaw(d.xquat[self.body(c)])
+            parts.append(np.concatenate([d.xpos[self.body(c)], d.xquat[self.body(c)], [np.sin(yaw4), np.cos(yaw4)]]))
+        return np.concatenate(parts).astype(np.float32)
 
     # ------------------------------------------------------------ predicates
     def on_top(self, upper: str, lower: str) -> bool:

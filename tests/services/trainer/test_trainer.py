@@ -36,7 +36,7 @@ def test_fresh_policy_then_fine_tune_from_parent(datasets, tmp_path):
     first = run(TrainJob(kind="policy", data=(DataPart(datasets["d0"]),), out=str(tmp_path), train=QUICK,
                          model={"text_encoder": "hashed"}))
     policy = load_checkpoint(first.checkpoint_path, kind="policy")
-    assert policy.spec.proprio_dim == 9 and policy.spec.objects_dim == 21
+    assert policy.spec.proprio_dim == 9 and policy.spec.objects_dim == 27
     child = run(TrainJob(kind="policy", data=(DataPart(datasets["d0"]), DataPart(datasets["r0"], take="repairs")),
                          out=str(tmp_path), parent=str(first.checkpoint_path), train=QUICK))
     assert child.model.parent_checkpoint_id == first.checkpoint_id
