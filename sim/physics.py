@@ -84,13 +84,18 @@ class Physics:
         """(ncon, 2) geom ids of the active contacts (a view; do not keep across steps)."""
         return self.data.contact.geom[: self.data.ncon]
 
+    def flex_key(self, flex: int) -> int:
+        """Stand-in "geom id" of flex ``flex`` in a contact group (flex contacts carry geom id -1)."""
+        return self.model.ngeom + flex
+
     def register_groups(self, groups: dict[str, frozenset[int]]) -> None:
         """Name sets of geoms (one per task object) so contacts can be summarised per object.
 
         Group ids: 0 the world (table, cabinet, anything unnamed), 1 left pad, 2 right pad, 3 the rest
-        of the gripper, then the task's groups in insertion order (see ``group_id``).
+        of the gripper, then the task's groups in insertion order (see ``group_id``). A deformable
+        (flex) object joins a group as ``flex_key(flex_id)``.
         """
-        owner = np.zeros(self.model.ngeom, dtype=np.int64)
+        owner = np.zeros(self.model.ngeom + self.model.nflex, dtype=np.int64)
         owner[list(self.gripper_geoms)] = GRIPPER_BODY_GROUP
         owner[self.left_pad] = LEFT_PAD_GROUP
         owner[self.right_pad] = RIGHT_PAD_GROUP
@@ -108,7 +113,11 @@ class Physics:
     def contacts(self) -> frozenset[tuple[int, int]]:
         """Set of touching group pairs ``(low, high)``, computed once per state change."""
         if not self._contacts_valid:
-            pairs = self._geom_owner[self.contact_pairs()]
+            ids = self.contact_pairs()
+            if self.model.nflex:  # a flex side of a contact has geom -1 and its flex id in contact.flex
+                flex = self.data.contact.flex[: self.data.ncon]
+                ids = np.where(ids < 0, self.model.ngeom + flex, ids)
+            pairs = self._geom_owner[ids]
             pairs.sort(axis=1)
             self._contact_set = frozenset(map(tuple, pairs.tolist()))
             self._contacts_valid = True

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from sim.tasks.base import Task
 from sim.tasks.drawer import Drawer
+from sim.tasks.pick_sponge import PickSponge
 from sim.tasks.stack3 import Stack3
 
-TASKS: dict[str, type[Task]] = {"stack3": Stack3, "drawer": Drawer}
+TASKS: dict[str, type[Task]] = {"stack3": Stack3, "drawer": Drawer, "pick_sponge": PickSponge}
 
 
 def make_task(name: str) -> Task:

@@ -21,6 +21,7 @@ import numpy as np
 
 from sim import geometry
 from sim.physics import Physics
+from sim.spec import DEFAULT_CONTROL_HZ
 
 FAILURE_KINDS = ("object_dropped", "knocked_over", "missed_grasp", "stalled", "drawer_jammed")
 
@@ -59,7 +60,9 @@ class Task(ABC):
 
     name: ClassVar[str]
     instruction: ClassVar[str]
-    time_limit_s: ClassVar[float]
+    time_limit_s: ClassVar[float]  # default episode length
+    control_hz: ClassVar[float] = DEFAULT_CONTROL_HZ  # default control rate
+    shooter_consecutive_ok: ClassVar[int] = 8  # the shooter's c: consecutive OK judgements to accept
     stages: ClassVar[tuple[Stage, ...]]
     objects_names: ClassVar[tuple[str, ...]]  # layout of ``objects_state``
     graspable: ClassVar[tuple[str, ...]]  # contact groups the gripper may pick up
