@@ -134,16 +134,20 @@ def training_rows(steps: int, threads: int) -> list[Row]:
 
 
 def bus_latency_rows(args: argparse.Namespace) -> list[Row]:
-    """Hook for services/policy: chunk latency through the policy server (p50, p99, batch 1 and 8)."""
-    return []
+    """Chunk latency through the policy server process (p50, p99; 1 and 8 concurrent clients)."""
+    from learning_sim import bus_latency
+
+    windows = synthetic_windows(512, images=False)
+    with tempfile.TemporaryDirectory() as out:
+        config = TrainConfig(steps=20, batch_size=64, progress=False, num_threads=args.threads, warmup_steps=0)
+        path = train(windows, config, out, model_config=model_config("state")).checkpoint_path
+        rows = bus_latency(str(path), args.latency_calls, lambda: observation(windows, 0, "state"))
+    base = rows[0][2]
+    return [Row(f"policy chunk p50 / p99 ms, {name}", "state", batch, p50, "ms", f"p99 {p99:.2f}",
+                f"{p50 / base:.2f} x in-process") for name, batch, p50, p99 in rows]
 
 
-def sim_success_rows(args: argparse.Namespace) -> list[Row]:
-    """Hook for the sim experiments: success vs 10/25/50 demos, skill success, trigger accuracy."""
-    return []
-
-
-LATER_ROWS: list[Callable[[argparse.Namespace], list[Row]]] = [bus_latency_rows, sim_success_rows]
+LATER_ROWS: list[Callable[[argparse.Namespace], list[Row]]] = [bus_latency_rows]
 
 
 def markdown(rows: list[Row]) -> str:
@@ -159,6 +163,10 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (the CPU is shared)")
     parser.add_argument("--latency-calls", type=int, default=300, help="timed calls per state row (rgb: 1/5)")
     parser.add_argument("--train-steps", type=int, default=200, help="timed steps of the state run (rgb: 1/10)")
+    parser.add_argument("--sim", action="store_true",
+                        help="also the sim experiments: BC success vs demos, skills, value triggers (~20 min)")
+    parser.add_argument("--sim-dir", default="runs/bench-learning", help="where the sim experiments keep data")
+    parser.add_argument("--sim-steps", type=int, default=3000, help="training steps of each sim-experiment model")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     rows = latency_rows(args.latency_calls) + training_rows(args.train_steps, args.threads)
@@ -166,6 +174,10 @@ def main() -> None:
         rows += extra(args)
     print(f"torch {torch.__version__}, {args.threads} thread(s), in-process, CPU\n")
     print(markdown(rows))
+    if args.sim:
+        from learning_sim import sim_rows
+
+        print("\n" + "\n".join(sim_rows(Path(args.sim_dir), args.sim_steps)))
 
 
 if __name__ == "__main__":

@@ -1,16 +1,18 @@
 """Micro-batching: concurrent requests from several robots become one forward pass.
 
-Callers block in :meth:`Batcher.submit`; one worker thread takes the first waiting item, lingers
-up to ``linger_s`` for more (never past ``max_batch``), and runs ``run_batch`` on them all. An
+No batching thread: the first caller to find the model idle becomes the leader, takes every
+waiting request (up to ``max_batch``, its own first in line), runs ``run_batch`` on its own
+thread and hands the others their results. A lone request therefore pays no thread hand-off;
+requests that arrive while a batch runs wait, and the next leader takes them together. An
 exception in a batch goes to every caller of that batch; callers validate their own request
 before submitting, so one malformed request cannot fail its neighbours.
 """
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from typing import Generic, TypeVar
@@ -20,60 +22,57 @@ R = TypeVar("R")
 
 
 class Batcher(Generic[T, R]):
-    def __init__(self, run_batch: Callable[[Sequence[T]], Sequence[R]], max_batch: int = 8,
-                 linger_s: float = 0.0005, name: str = "batcher"):
+    def __init__(self, run_batch: Callable[[Sequence[T]], Sequence[R]], max_batch: int = 8, name: str = "batcher"):
         if max_batch < 1:
             raise ValueError(f"max_batch must be >= 1, got {max_batch}")
-        self.run_batch, self.max_batch, self.linger_s = run_batch, max_batch, linger_s
-        self._queue: queue.SimpleQueue[tuple[T, Future]] = queue.SimpleQueue()
-        self._stop = threading.Event()
+        self.run_batch, self.max_batch, self.name = run_batch, max_batch, name
+        self._waiting: deque[tuple[T, Future]] = deque()
+        self._changed = threading.Condition()
+        self._busy = False
         self.batches = 0
         self.items = 0
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
 
     def submit(self, item: T, timeout: float | None = None) -> R:
         future: Future = Future()
-        self._queue.put((item, future))
-        return future.result(timeout=timeout)
-
-    def _take(self) -> list[tuple[T, Future]]:
-        try:
-            batch = [self._queue.get(timeout=0.1)]
-        except queue.Empty:
-            return []
-        deadline = time.monotonic() + self.linger_s
-        while len(batch) < self.max_batch:
-            try:
-                batch.append(self._queue.get_nowait())
-            except queue.Empty:
-                if time.monotonic() >= deadline:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._changed:
+            self._waiting.append((item, future))
+        while not future.done():
+            with self._changed:
+                while self._busy and not future.done():
+                    remaining = None if deadline is None else deadline - time.monotonic()
+                    if remaining is not None and remaining <= 0:
+                        raise TimeoutError(f"{self.name}: no result within {timeout} s")
+                    self._changed.wait(remaining)
+                if future.done():
                     break
-                time.sleep(0)  # yield: lets a request arriving right now join this batch
-        return batch
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            batch = self._take()
-            if not batch:
-                continue
-            items = [item for item, _ in batch]
+                self._busy = True
+                batch = [self._waiting.popleft() for _ in range(min(self.max_batch, len(self._waiting)))]
             try:
-                results = self.run_batch(items)
-                if len(results) != len(items):
-                    raise RuntimeError(f"batch of {len(items)} produced {len(results)} results")
-            except BaseException as exc:  # noqa: BLE001 - every waiting caller must learn of it
-                for _, future in batch:
-                    future.set_exception(exc)
-                continue
-            self.batches += 1
-            self.items += len(items)
-            for (_, future), result in zip(batch, results, strict=True):
-                future.set_result(result)
+                self._run(batch)
+            finally:
+                with self._changed:
+                    self._busy = False
+                    self._changed.notify_all()
+        return future.result()
+
+    def _run(self, batch: list[tuple[T, Future]]) -> None:
+        items = [item for item, _ in batch]
+        try:
+            results = self.run_batch(items)
+            if len(results) != len(items):
+                raise RuntimeError(f"batch of {len(items)} produced {len(results)} results")
+        except BaseException as exc:  # noqa: BLE001 - every waiting caller must learn of it
+            for _, future in batch:
+                future.set_exception(exc)
+            return
+        self.batches += 1
+        self.items += len(items)
+        for (_, future), result in zip(batch, results, strict=True):
+            future.set_result(result)
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+        """Nothing to stop: batches run on the callers' threads."""
 
     @property
     def mean_batch(self) -> float:

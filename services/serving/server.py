@@ -28,8 +28,7 @@ class ModelServerConfig(ServiceConfig):
     checkpoint: str = option("", "checkpoint directory to load at start (empty: wait for an announcement)")
     model: str = option("", "model name whose announcements trigger a hot reload, e.g. policy/stack3 "
                             "(empty: the server's default for its task)")
-    max_batch: int = option(8, "most requests run in one forward pass")
-    linger_ms: float = option(0.5, "how long a batch waits for more requests to join, in milliseconds")
+    max_batch: int = option(8, "most requests run in one forward pass (those waiting while one runs join the next)")
     torch_threads: int = option(1, "torch intra-op threads for inference")
     request_timeout_s: float = option(30.0, "longest a request may wait for its batch")
 
@@ -37,8 +36,6 @@ class ModelServerConfig(ServiceConfig):
         super().__post_init__()
         if self.max_batch < 1 or self.torch_threads < 1:
             raise ValueError("max_batch and torch_threads must be >= 1")
-        if not 0 <= self.linger_ms <= 100:
-            raise ValueError(f"linger_ms must be within 0-100, got {self.linger_ms}")
 
 
 class ModelNotReady(RuntimeError):
@@ -101,8 +98,7 @@ class ModelService(Service):
         self.slot = ModelSlot(self.kind)
         if self.config.checkpoint:
             self.slot.load(self.config.checkpoint)
-        self.batcher = Batcher(self.run_batch, self.config.max_batch, self.config.linger_ms / 1000,
-                               name=f"{self.kind}-batcher")
+        self.batcher = Batcher(self.run_batch, self.config.max_batch, name=f"{self.kind}-batcher")
         # handlers wait for their batch: they must not sit on Zenoh's receive thread
         self.handlers = ThreadPoolExecutor(max_workers=max(4, 2 * self.config.max_batch),
                                            thread_name_prefix=f"{self.kind}-request")

@@ -1,0 +1,146 @@
+"""Rows of bench/learning.py that need the sim and the bus.
+
+* Policy chunk latency through the policy server (a separate process), beside in-process, batch 1
+  and 8 concurrent clients.
+* Success of BC task policies from 10 / 25 / 50 expert demos (20 evaluation rollouts each), each
+  skill's success from perturbed starts (20 each), and the value model's trigger accuracy on
+  held-out labelled rollouts — the numbers that pick initial policies imperfect like the paper's.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from services.improve.initial import labelled_rollouts, skill_demos
+from services.learning import load_checkpoint
+from services.serving.clients import PolicyClient
+from services.shooter.evaluate import evaluate
+from services.shooter.metrics import bootstrap
+from services.sim.robot import SimRobot
+from services.trainer.data import DataPart
+from services.trainer.jobs import TrainJob, run
+from shared.bus import Bus, BusConfig
+from sim import demos
+from sim.env import Env
+from sim.experts.perturb import make_stage_start
+
+EVAL_SEEDS = list(range(900_000, 900_020))
+SKILL_LIMIT = 100  # M
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _train(kind: str, parts, out: Path, steps: int, **job) -> str:
+    return str(run(TrainJob(kind=kind, data=tuple(parts), out=str(out), train={
+        "steps": steps, "batch_size": 256, "num_threads": 2, "progress": False}, **job)).checkpoint_path)
+
+
+def bus_latency(checkpoint: str, calls: int, make_obs) -> list[tuple[str, int, float, float]]:
+    """(transport, batch, p50 ms, p99 ms) for in-process and through a policy server process."""
+    policy = load_checkpoint(checkpoint, kind="policy")
+    obs = make_obs()
+    local = []
+    for _ in range(calls):
+        started = time.perf_counter()
+        policy.sample(obs)
+        local.append(time.perf_counter() - started)
+    port = _free_port()
+    server = subprocess.Popen([sys.executable, "-m", "services.policy", "--run-id", "bench-learn", "--checkpoint",
+                               checkpoint, "--listen", f"tcp/127.0.0.1:{port}", "--task", "stack3"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    rows = [("in-process", 1, *_ms(local))]
+    try:
+        with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), "bench-learn") as bus:
+            for batch in (1, 8):
+                clients = [PolicyClient(bus, bus.keys.policy("stack3")) for _ in range(batch)]
+                if not clients[0].wait_available(60):
+                    raise RuntimeError("policy server did not start")
+                for c in clients:
+                    c.sample(obs)
+                samples: list[float] = []
+
+                def hammer(client, samples=samples, n=calls // batch + 1):
+                    for _ in range(n):
+                        started = time.perf_counter()
+                        client.sample(obs)
+                        samples.append(time.perf_counter() - started)
+
+                threads = [threading.Thread(target=hammer, args=(c,)) for c in clients]
+                for t in threads:
+                    t.start()
+                for t in threads:
+                    t.join()
+                rows.append((f"bus ({batch} concurrent client{'s' if batch > 1 else ''})", batch, *_ms(samples)))
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
+    return rows
+
+
+def _ms(samples: list[float]) -> tuple[float, float]:
+    arr = np.asarray(samples) * 1e3
+    return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
+
+
+def skill_success(task: str, checkpoint: str, seeds: int = 20) -> dict[str, float]:
+    """Each skill from perturbed / failure starts: success = its stage's predicate within M actions."""
+    library = load_checkpoint(checkpoint, kind="skill")
+    env = Env(task, cameras=())
+    out = {}
+    for index, stage in enumerate(env.task.stages):
+        skill = library.for_skill(stage.name)
+        wins = []
+        for seed in range(800_000, 800_000 + seeds):
+            make_stage_start(env, index, seed)
+            obs = env.observation()
+            executed = 0
+            while executed < SKILL_LIMIT and not env.monitor.predicates[index]:
+                for action in skill.sample(obs)[:4]:
+                    obs, *_ = env.step(action)
+                    executed += 1
+            wins.append(float(env.monitor.predicates[index]))
+        out[stage.name] = bootstrap(wins)
+    env.close()
+    return out
+
+
+def sim_rows(root: Path, steps: int) -> list[str]:
+    """Markdown lines: BC success vs demos, skill success, trigger accuracy, for Stack-3 and Drawer."""
+    from services.improve.audit import trigger_audit
+
+    lines = ["| task | what | N | success [95% CI] | progress |", "|---|---|---|---|---|"]
+    for task in ("stack3", "drawer"):
+        base = root / task
+        d0 = base / "d0"
+        if not (d0 / "meta" / "info.json").exists():
+            demos.main(["--task", task, "--n", "50", "--out", str(d0), "--cameras", "none"])
+        policies = {}
+        for n in (10, 25, 50):
+            policies[n] = _train("policy", [DataPart(str(d0), episodes=tuple(range(n)))], base / "ck", steps)
+            env = Env(task, cameras=())
+            ev = evaluate(SimRobot("r0", env), load_checkpoint(policies[n], kind="policy"), env.task.instruction,
+                          EVAL_SEEDS)
+            lines.append(f"| {task} | BC policy, {n} demos | 20 | {ev.success} | {ev.progress.mean:.2f} |")
+            env.close()
+        library = skill_demos(task, base / "skills", 25, 100_000, ())
+        skills = _train("skill", [DataPart(str(base / "skills"))], base / "ck", steps, skills=library)
+        for name, estimate in skill_success(task, skills).items():
+            lines.append(f"| {task} | skill `{name}` from perturbed starts | 20 | {estimate} | - |")
+        labelled = labelled_rollouts(task, policies[25], base / "labelled", list(range(200_000, 200_030)), ())
+        value = _train("value", [DataPart(str(labelled), episodes=tuple(range(20)))], base / "ck", steps)
+        audit = trigger_audit(value, labelled, held_out_from=20)
+        lines.append(f"| {task} | value triggers (25-demo policy, 10 held-out rollouts) | {audit.get('chunks')} "
+                     f"chunks | accuracy {audit.get('accuracy')}, precision {audit.get('precision')}, "
+                     f"recall {audit.get('recall')}, failures caught {audit.get('failures_caught')} | - |")
+    return lines
