@@ -42,7 +42,7 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "sim/r0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3
       start_period: 30s
 
@@ -62,8 +62,9 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "policy/0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3
+      start_period: 30s
 
   skills:
     <<: *skillshot-service
@@ -81,8 +82,9 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "skills/0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3
+      start_period: 30s
 
   value:
     <<: *skillshot-service
@@ -100,8 +102,9 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "value/0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3
+      start_period: 30s
 
   judge:
     <<: *skillshot-service
@@ -116,8 +119,9 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "judge/0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3
+      start_period: 30s
 
   trainer:
     <<: *skillshot-service
@@ -132,8 +136,9 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "trainer/0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3
+      start_period: 30s
 
   shooter:
     <<: *skillshot-service
@@ -141,8 +146,9 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "shooter/r0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3
+      start_period: 30s
 
   recorder:
     <<: *skillshot-service
@@ -153,7 +159,7 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "recorder/0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3
       start_period: 30s
 

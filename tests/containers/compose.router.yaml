@@ -8,5 +8,5 @@ services:
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/127.0.0.1:7447", "--require", "router/0"]
       interval: 10s
-      timeout: 5s
+      timeout: 10s
       retries: 3

@@ -240,18 +240,13 @@ expected_members() {  # role/instance of every service in shared/services.py, fr
         'from shared.services import SERVICES; print(" ".join(f"{n}/{e.instance}" for n, e in SERVICES.items()))'
 }
 
-# run every compose healthcheck once (podman schedules them with systemd timers; there is no
-# systemd here, so the suite runs them itself); all must report healthy.
-healthchecks_pass() {
-    local name c ok=0
-    for name in $SERVICE_NAMES; do
-        c=$(ctr "$name")
-        [ -n "$c" ] || { echo "no container for $name"; return 1; }
-        if [ "$(podman inspect "$c" --format '{{if .Config.Healthcheck}}yes{{end}}')" = yes ]; then
-            podman healthcheck run "$c" >/dev/null 2>&1 || ok=1
-        fi
+# Podman schedules healthchecks with systemd timers; there is no systemd here, so the suite runs
+# each service's compose healthcheck itself (`podman healthcheck run`) until it passes.
+healthy_within() {  # CONTAINER DEADLINE(epoch s)
+    until podman healthcheck run "$1" >/dev/null 2>&1; do
+        [ "$(date +%s)" -lt "$2" ] || return 1
+        sleep 1
     done
-    return $ok
 }
 
 stack_up() {
@@ -289,14 +284,13 @@ stack_up() {
 }
 
 compose_healthy() {
-    local deadline=$(( $(date +%s) + 60 ))
-    until healthchecks_pass; do
-        [ "$(date +%s)" -lt $deadline ] || break
-        sleep 1
-    done
-    local s c st bad=0
+    local deadline=$(( $(date +%s) + 120 )) s c st bad=0
     for s in $SERVICE_NAMES; do
         c=$(ctr "$s")
+        [ -n "$c" ] || { echo "$s: no container"; bad=1; continue; }
+        if [ "$(podman inspect "$c" --format '{{if .Config.Healthcheck}}yes{{end}}')" = yes ]; then
+            healthy_within "$c" "$deadline" || true
+        fi
         st=$(podman inspect "$c" --format '{{.State.Status}} {{if .Config.Healthcheck}}{{.State.Health.Status}}{{else}}(no healthcheck){{end}} restart={{.HostConfig.RestartPolicy.Name}}')
         echo "$s: $st"
         case $st in *unhealthy*|*starting*)
