@@ -33,6 +33,7 @@ class ImproveConfig:
     skill_steps: int = 3000  # training steps of the skill library
     value_steps: int = 2000  # training steps of the value model
     finetune_steps: int = 1500  # steps of each round's fine-tune from the previous checkpoint
+    finetune_lr: float = 1e-3  # a fine-tune's learning rate: below a fresh model's, it adjusts, not relearns
     batch_size: int = 256
     obs_mode: str = "state"  # "state" (object poses: a documented robomimic-style stand-in) or "rgb"
     judge: str = "sim-truth"  # judge backend
@@ -50,6 +51,8 @@ class ImproveConfig:
                      "value_steps", "finetune_steps", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.finetune_lr > 0:
+            raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
         if self.demos < 0 or self.eval_episodes < 0:
             raise ValueError("demos and eval_episodes must be >= 0 (0 = the task's default)")
         if self.obs_mode not in ("state", "rgb", "rgb+state"):

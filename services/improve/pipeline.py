@@ -124,9 +124,9 @@ class Experiment:
     def _path(self, name: str) -> Path:
         return self.root / "data" / name
 
-    def _training(self, steps: int) -> dict[str, Any]:
+    def _training(self, steps: int, **extra: Any) -> dict[str, Any]:
         return {"steps": steps, "batch_size": self.cfg.batch_size, "seed": self.cfg.seed,
-                "num_threads": self.cfg.threads, "progress": False}
+                "num_threads": self.cfg.threads, "progress": False, **extra}
 
     # --- phases ----------------------------------------------------------------------------
 
@@ -205,7 +205,8 @@ class Experiment:
         started = time.monotonic()
         update = self._train(TrainJob(kind="policy", data=tuple(parts), out=str(self.root / "checkpoints"),
                                       parent=current["path"], announce=f"policy/{cfg.task}",
-                                      train=self._training(cfg.finetune_steps)))
+                                      train=self._training(cfg.finetune_steps, lr=cfg.finetune_lr,
+                                                           warmup_steps=50)))
         update["wall_s"] = round(time.monotonic() - started, 2)
         self._wait_policy(update["checkpoint_id"])
         started = time.monotonic()

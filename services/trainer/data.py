@@ -1,5 +1,8 @@
 """Training data from datasets: D_0 ∪ R_0 ∪ … as one window collection, each part with its own filter.
 
+Windows are drawn uniformly over the union (the paper's D_{k+1}); a part's ``weight`` multiplies the
+chance of each of its windows (Sirius-style up-weighting of repairs when asked for).
+
 A part is a dataset directory plus what to take from it: ``all`` frames (demonstrations), or
 only ``repairs`` — the accepted, skill-executed segments of rollouts the judge confirmed
 complete (the paper's retained R_k), relabelled with the task instruction (the episode's task).
@@ -25,7 +28,7 @@ class DataPart:
 
     path: str  # dataset directory (LeRobot v3 layout)
     take: str = "all"  # "all" frames, or only accepted "repairs" of judge-confirmed complete rollouts
-    weight: float = 1.0  # this part's share of sampled windows (relative to the others)
+    weight: float = 1.0  # sampling weight of each of this part's windows (1: the plain union of the data)
     kinds: tuple[str, ...] = ()  # episode kinds to keep (e.g. ("demo",)); empty = any
     episodes: tuple[int, ...] = ()  # positions of the episodes to keep (e.g. a training split); empty = all
 
@@ -71,7 +74,7 @@ class MixedWindows:
         self.offsets = np.cumsum([0] + [len(p) for p in self.parts])
         self.sources = np.concatenate([np.full(len(p), s, np.int64) for p, s in zip(self.parts, self.part_sources,
                                                                                     strict=True)])
-        self.sample_weights = np.concatenate([np.full(len(p), w / len(p)) for p, w in non_empty])
+        self.sample_weights = np.concatenate([np.full(len(p), float(w)) for p, w in non_empty])
 
     def __len__(self) -> int:
         return int(self.offsets[-1])
@@ -112,7 +115,7 @@ def policy_windows(parts: Sequence[DataPart], horizon: int, images: bool) -> tup
     if not used:
         raise ValueError("every part of the training mix is empty")
     mixed = ArrayWindows.concatenate([in_memory(w, i) for i, w in used])
-    mixed.sample_weights = np.concatenate([np.full(len(w), weights[i] / len(w)) for i, w in used])
+    mixed.sample_weights = np.concatenate([np.full(len(w), float(weights[i])) for i, w in used])
     return mixed, merged
 
 

@@ -28,8 +28,8 @@ def test_retention_keeps_exactly_the_accepted_repairs_of_complete_rollouts(datas
     assert [w["frame_index"] for w in repair] == list(range(10, 20))
     assert all(w["task"].startswith("stack the red cube") for w in repair)  # relabelled with the instruction
     assert all(w["action_is_pad"][20 - w["frame_index"]:].all() for w in repair)  # chunk stops at handback
-    weights = windows.sample_weights
-    assert weights[sources == 1].sum() == pytest.approx(2 * weights[sources == 0].sum())
+    weights = windows.sample_weights  # the union, each repair window counted twice (weight 2)
+    assert weights[sources == 1].sum() == pytest.approx(2 * 10 / 80 * weights[sources == 0].sum())
 
 
 def test_fresh_policy_then_fine_tune_from_parent(datasets, tmp_path):
