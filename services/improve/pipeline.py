@@ -93,8 +93,9 @@ class Experiment:
         started = time.monotonic()
         result = fn()
         result["wall_s"] = round(time.monotonic() - started, 2)
+        self.state.finish(phase, result)  # saved before it is announced: "done" means on disk
         self.say(f"[{phase}] done in {result['wall_s']:.1f} s")
-        return self.state.finish(phase, result)
+        return result
 
     def _announce(self, model: str, checkpoint: dict[str, Any]) -> None:
         if model not in self.announcers:

@@ -25,14 +25,19 @@ ObservationSink = Callable[[Observation], None]
 
 
 class SimRobot(Robot):
-    """One robot: an Env plus its episode counter and the sinks that publish what happens."""
+    """One robot: an Env plus its episode counter and the sinks that publish what happens.
+
+    Episode ids count up from ``first_episode``. A sim service starts them at its start time in
+    milliseconds, so a restarted sim never reuses an id the recorder has already closed.
+    """
 
     def __init__(self, robot_id: str, env: Env, seed: int = 0,
-                 on_frame: FrameSink | None = None, on_observation: ObservationSink | None = None):
+                 on_frame: FrameSink | None = None, on_observation: ObservationSink | None = None,
+                 first_episode: int = 0):
         self.robot_id = robot_id
         self.env = env
         self.next_seed = seed
-        self.episode = -1
+        self.episode = first_episode - 1
         self.on_frame = on_frame
         self.on_observation = on_observation
         self.lock = threading.RLock()

@@ -45,7 +45,8 @@ class SimService(Service):
             if cfg.publish_frames else None
         self.events = bus.publisher(bus.keys.events(robot_id), lossless=True)
         self.robot = SimRobot(robot_id, env, seed=cfg.seed, on_observation=obs_pub.put,
-                              on_frame=frame_pub.put if frame_pub else None)
+                              on_frame=frame_pub.put if frame_pub else None,
+                              first_episode=int(time.time() * 1000))
         robot = self.robot
         ops = {
             "reset": (self._reset, Command),

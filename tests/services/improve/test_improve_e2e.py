@@ -1,0 +1,45 @@
+"""A tiny `skillshot improve` for real: every service a process on loopback, 2 rounds, killed and resumed."""
+
+import json
+import signal
+
+import pytest
+
+from shared.dataset import validate
+
+TINY = ["--task", "drawer", "--rounds", "2", "--demos", "2", "--skill-demos", "2", "--labelled-rollouts", "3",
+        "--rollouts", "2", "--eval-episodes", "2", "--policy-steps", "20", "--skill-steps", "20",
+        "--value-steps", "20", "--finetune-steps", "10", "--batch-size", "32", "--threads", "1"]
+
+
+@pytest.mark.timeout(1200)
+def test_tiny_improve_survives_a_kill_and_resumes_to_a_valid_report(processes, tmp_path):
+    out = tmp_path / "run"
+    args = ["-m", "shared.cli", "improve", *TINY, "--out", str(out)]
+    first = processes.start(*args)
+    processes.wait_for_line(first, "[eval0] done", timeout=900)
+    first.send_signal(signal.SIGKILL)  # mid-run: round 0 has begun; its services die with it
+    first.wait()
+    state = json.loads((out / "state.json").read_text())
+    assert "eval0" in state["phases"] and len(state["rounds"]) < 2
+
+    second = processes.start(*args)
+    assert second.wait(timeout=900) == 0, processes.text(second)
+    log = processes.text(second)
+    assert "[policy0]" not in log  # finished phases are not redone
+    results = json.loads((out / "results.json").read_text())
+    assert [r["round"] for r in results["rounds"]] == ["initial", 0, 1]
+    for row in results["rounds"]:
+        assert 0.0 <= row["eval"]["success"]["mean"] <= 1.0 and row["eval"]["success"]["n"] == 2
+    for row in results["rounds"][1:]:
+        statuses = row["statuses"]
+        assert sum(statuses.values()) == 2
+        # every rollout that was not discarded ended with the judge's completion check (with ground truth)
+        assert row["audit"]["completion_checks"] >= statuses["complete"] + statuses["incomplete"]
+    report = (out / "report.md").read_text()
+    assert "| initial |" in report and "Audit against sim ground truth" in report
+    assert (out / "unaided.png").stat().st_size > 0
+    for k in (0, 1):
+        dataset = out / "datasets" / "improve" / f"round-{k}" / "r0"
+        if (dataset / "meta" / "info.json").exists():  # rollouts that were all discarded leave none
+            assert validate(dataset).ok
