@@ -1,6 +1,7 @@
 """Simulator benchmark: ``python bench/sim.py [--quick]``.
 
-In one run, per registered task:
+In one run, per registered task (``--tasks a,b`` for some; the deformable-sponge scenes are the
+slow ones, so their raw and ``Env.step`` rates are the rows to watch):
 
 * raw MuJoCo: the physics substeps of one recorded expert trajectory replayed with bare ``mj_step``
   calls on the very mocap/finger targets the Env computed (bit-identical physics, nothing else),
@@ -157,11 +158,16 @@ def demo_seconds(task: str, steps: int = DEMO_STEPS) -> tuple[float, float]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="one repeat, shorter trajectories")
+    parser.add_argument("--tasks", default=",".join(TASKS), help="comma list of registered tasks (default: all)")
     args = parser.parse_args(argv)
+    tasks = [t for t in args.tasks.split(",") if t]
+    unknown = set(tasks) - set(TASKS)
+    if unknown:
+        parser.error(f"unknown tasks {sorted(unknown)}; registered: {sorted(TASKS)}")
     repeats = 1 if args.quick else REPEATS
     steps = TRAJECTORY_STEPS // 3 if args.quick else TRAJECTORY_STEPS
     rows = []
-    for task in TASKS:
+    for task in tasks:
         env = Env(task, cameras=())
         actions = expert_actions(env, seed=0, steps=steps)
         substeps = steps * env.physics.substeps

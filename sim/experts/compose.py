@@ -7,6 +7,7 @@ import numpy as np
 from sim.experts.base import Expert, Style
 from sim.experts.drawer import CloseDrawerExpert, OpenDrawerExpert
 from sim.experts.pick_place import PickExpert, PlaceExpert
+from sim.experts.wipe import WipeExpert
 from sim.tasks.base import Task
 
 # primitive name -> expert class; a task's stages name their primitive
@@ -15,6 +16,7 @@ PRIMITIVE_EXPERTS: dict[str, type[Expert]] = {
     "place": PlaceExpert,
     "open_drawer": OpenDrawerExpert,
     "close_drawer": CloseDrawerExpert,
+    "wipe": WipeExpert,
 }
 
 

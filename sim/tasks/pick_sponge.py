@@ -20,7 +20,7 @@ import numpy as np
 
 from sim import geometry
 from sim.physics import Physics
-from sim.tasks.base import LIFT_CLEARANCE, Stage, Task
+from sim.tasks.base import LIFT_CLEARANCE, MIN_GRASP_HEIGHT, Stage, Task
 
 SPONGE_SIZE = (0.08, 0.05, 0.03)  # full extents x (long), y (short, between the jaws), z, metres
 SPONGE_COUNT = (4, 3, 3)  # collision vertices per side
@@ -32,6 +32,7 @@ SPONGE_RGBA = "0.95 0.82 0.2 1"
 SPONGE_SPAWN_HALF = 0.12  # the sponge spawns in a 24 x 24 cm square at the table centre
 GRIPPER_SPAWN = ((-0.05, -0.05, 0.17), (0.05, 0.05, 0.24))
 GRIPPER_SPAWN_YAW = 0.4
+LEVEL_SINE = 0.5  # an edge within 30 degrees of level can be closed on from above
 HOLD_SECONDS = 0.5  # lifted and grasped this long counts as picked
 TRAVEL_HEIGHT = 0.16
 CONTROL_HZ = 10.0
@@ -118,7 +119,7 @@ class PickSponge(Task):
     stages: ClassVar[tuple[Stage, ...]] = (Stage("pick_sponge", "pick", "pick up the sponge", "sponge"),)
     objects_names: ClassVar[tuple[str, ...]] = (
         "sponge_x", "sponge_y", "sponge_z", "sponge_qw", "sponge_qx", "sponge_qy", "sponge_qz",
-        "sponge_length", "sponge_width", "sponge_height",
+        "sponge_sin2yaw", "sponge_cos2yaw", "sponge_length", "sponge_width", "sponge_height",
     )
     graspable: ClassVar[tuple[str, ...]] = ("sponge",)
 
@@ -133,16 +134,24 @@ class PickSponge(Task):
         self.sponge = Sponge(physics)
 
     def initialize(self, rng: np.random.Generator) -> None:
-        p = self.physics
         self.sponge.place(rng.uniform(-SPONGE_SPAWN_HALF, SPONGE_SPAWN_HALF, size=2), rng.uniform(-np.pi, np.pi))
+        self.spawn_gripper(rng)
+
+    def spawn_gripper(self, rng: np.random.Generator) -> None:
+        """Gripper above the table centre, open, at a random small yaw (as Stack-3's)."""
+        p = self.physics
         low, high = GRIPPER_SPAWN
         p.set_gripper_pose(rng.uniform(low, high), geometry.yaw_quat(rng.uniform(-GRIPPER_SPAWN_YAW, GRIPPER_SPAWN_YAW)),
                            rng.uniform(0.06, 0.08))
 
     def objects_state(self) -> np.ndarray:
-        """Pose as a cube's in Stack-3 (centre, wxyz quaternion), then the current extents (squash)."""
-        extents = np.linalg.norm(self.sponge.axes(), axis=0)
-        return np.concatenate([self.sponge.center(), self.sponge.quat(), extents]).astype(np.float32)
+        """Laid out as a Stack-3 cube's: centre, wxyz quaternion, sin/cos of the yaw times its symmetry
+        (2: the sponge looks the same every half turn); then the current extents (how squashed it is)."""
+        axes = self.sponge.axes()
+        yaw2 = 2.0 * float(np.arctan2(axes[1, 0], axes[0, 0]))
+        extents = np.linalg.norm(axes, axis=0)
+        return np.concatenate([self.sponge.center(), self.sponge.quat(), [np.sin(yaw2), np.cos(yaw2)],
+                               extents]).astype(np.float32)
 
     # ------------------------------------------------------------ predicates
     def lifted_in_hand(self, name: str = "sponge") -> bool:
@@ -176,10 +185,28 @@ class PickSponge(Task):
         return self.sponge.quat() if name == "sponge" else super().object_quat(name)
 
     def object_half_height(self, name: str) -> float:
-        return SPONGE_SIZE[2] / 2
+        """Half the sponge's current vertical extent (it may lie flat, on its side or on its end)."""
+        z = self.physics.data.flexvert_xpos[self.sponge.vert, 2]
+        return float(z.max() - z.min()) / 2
+
+    def grasp_height(self, name: str) -> float:
+        """The sponge's centre, with the pad tips kept clear of whatever it rests on (table, bowl)."""
+        return max(float(self.sponge.center()[2]) - 0.003, self.sponge.bottom() + MIN_GRASP_HEIGHT)
+
+    def _jaw_axis(self) -> tuple[np.ndarray, float]:
+        """(edge vector, length) the jaws close along: the shortest of the sponge's edges lying level.
+
+        Flat on the table that is its width; stood on its end or side, its thickness or width.
+        """
+        axes = self.sponge.axes()
+        lengths = np.linalg.norm(axes, axis=0)
+        level = np.abs(axes[2]) / np.maximum(lengths, 1e-9) < LEVEL_SINE
+        candidates = np.flatnonzero(level) if level.any() else np.arange(3)
+        i = int(candidates[np.argmin(lengths[candidates])])
+        return axes[:, i], float(lengths[i])
 
     def grasp_width(self, name: str) -> float:
-        return SPONGE_SIZE[1]
+        return self._jaw_axis()[1]
 
     def object_yaw(self, name: str) -> float:
         if name != "sponge":
@@ -191,8 +218,9 @@ class PickSponge(Task):
         return np.pi
 
     def grasp_yaw(self, name: str, current_yaw: float) -> float:
-        # the jaws (gripper x) close across the short side: the sponge's y axis
-        return geometry.nearest_equivalent(self.object_yaw(name) + np.pi / 2, current_yaw, np.pi)
+        # the jaws (gripper x) close along the jaw axis
+        axis = self._jaw_axis()[0]
+        return geometry.nearest_equivalent(float(np.arctan2(axis[1], axis[0])), current_yaw, np.pi)
 
     def place_goal(self, stage: Stage) -> tuple[np.ndarray, float, float | None]:
         raise ValueError(f"{self.name} has no place stage")

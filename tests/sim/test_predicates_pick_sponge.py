@@ -75,3 +75,32 @@ def test_opening_in_the_air_drops_the_sponge(env):
         env.step(action)
     kinds = [e["kind"] for e in env.privileged_state()["failure_events"]]
     assert "object_dropped" in kinds and env.task.stage_predicates() == [False]
+
+
+def test_flex_state_replays_bit_identically_after_restore(env):
+    """The sponge's whole state is its nodes' joints: a snapshot replays every vertex exactly."""
+    action = _grasp_at(env)
+    snap = env.snapshot()
+    action[2] = 0.12
+    first = []
+    for _ in range(6):
+        env.step(action)
+        first.append(env.physics.data.flexvert_xpos.copy())
+    env.reset(seed=9)
+    env.restore(snap)
+    for expected in first:
+        env.step(action)
+        np.testing.assert_array_equal(env.physics.data.flexvert_xpos, expected)
+
+
+def test_sponge_skill_demos_share_the_cube_pick_instruction_scheme(tmp_path):
+    """`skillshot demos` records sponge picks under "pick up the sponge", as Stack-3's "pick up the red cube"."""
+    dataset = pytest.importorskip("shared.dataset")
+    from sim.demos import main
+    from sim.registry import TASKS
+
+    out = tmp_path / "sponge"
+    assert main(["--task", "pick_sponge", "--n", "1", "--kind", "skill", "--out", str(out), "--cameras", "none"]) == 0
+    assert dataset.DatasetReader(out).task_of(0) == "pick up the sponge"
+    pick = {s.primitive for s in TASKS["stack3"].stages} & {s.primitive for s in TASKS["pick_sponge"].stages}
+    assert pick == {"pick"}

@@ -1,0 +1,93 @@
+"""Sponge Wiping on hand-built states: markers wiped by pressing the sponge in the bowl, sponge stored.
+
+The task is not registered yet (its place primitive recovers from 89 % of perturbed starts, short of
+the 95 % bar), so these tests build it directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.env import Env
+from sim.experts.rollout import run_skill_demo, run_task_demo
+from sim.geometry import yaw_quat
+from sim.tasks.sponge_wiping import WIPE_FRACTION, SpongeWiping
+
+AWAY = np.array([0.0, -0.3, 0.3])
+
+
+@pytest.fixture(scope="module")
+def env():
+    return Env(SpongeWiping(), cameras=())
+
+
+def _park(env, steps=3):
+    for _ in range(steps):
+        env.step(np.array([*AWAY, 0.0, 0.0, 0.0, 0.08], dtype=np.float32))
+
+
+def _sponge_at(env, xy, lift=0.0, yaw=0.0):
+    env.reset(seed=0)
+    env.physics.set_gripper_pose(AWAY, yaw_quat(0.0), 0.08)
+    env.task.sponge.place(np.asarray(xy, float), yaw, lift)
+    env.physics.forward()
+
+
+def test_fresh_scene_is_dirty_and_nothing_is_done(env):
+    env.reset(seed=3)
+    assert env.task.wiped_fraction() == 0.0
+    assert env.privileged_state()["stage_predicates"] == [False, False, False]
+
+
+def test_resting_sponge_wipes_the_markers_under_it_only(env):
+    env.reset(seed=0)
+    bowl = env.task.bowl_center()
+    _sponge_at(env, bowl[:2], lift=bowl[2])
+    _park(env, 4)
+    fraction = env.task.wiped_fraction()
+    assert 0.0 < fraction < WIPE_FRACTION  # the footprint covers some markers, not the whole floor
+    assert env.task.objects_state()[-1] == pytest.approx(fraction)
+
+
+def test_sponge_above_the_bowl_wipes_nothing(env):
+    env.reset(seed=0)
+    bowl = env.task.bowl_center()
+    _sponge_at(env, bowl[:2], lift=0.05)  # judged before it falls
+    env.task.stage_predicates()
+    assert env.task.wiped_fraction() == 0.0
+
+
+def test_wiped_markers_survive_snapshot_and_restore(env):
+    env.reset(seed=0)
+    bowl = env.task.bowl_center()
+    _sponge_at(env, bowl[:2], lift=bowl[2])
+    _park(env, 4)
+    snap, fraction = env.snapshot(), env.task.wiped_fraction()
+    env.reset(seed=5)
+    env.restore(snap)
+    env.step(np.array([*AWAY, 0.0, 0.0, 0.0, 0.08], dtype=np.float32))
+    assert env.task.wiped_fraction() >= fraction > 0.0
+    np.testing.assert_allclose(env.task.bowl_center(), bowl)  # the fixed bowl's pose travels too
+
+
+def test_sponge_resting_in_the_tray_is_placed(env):
+    env.reset(seed=0)
+    tray = env.task.tray_center()
+    _sponge_at(env, tray[:2], lift=tray[2])
+    _park(env, 3)
+    preds = env.task.stage_predicates()
+    assert preds[2] and preds[0] and not preds[1]  # stored unwashed: the wipe stage is still to do
+
+
+def test_sponge_on_the_table_is_not_in_the_tray(env):
+    env.reset(seed=0)
+    tray = env.task.tray_center()
+    _sponge_at(env, tray[:2] + np.array([0.0, 0.15]))
+    _park(env, 3)
+    assert env.task.stage_predicates()[2] is False
+
+
+def test_experts_wipe_and_store(env):
+    assert run_task_demo(env, 0)["success"]
+    assert run_skill_demo(env, 1, seed=3)["success"]  # the wipe primitive from a perturbed start
