@@ -120,9 +120,15 @@ def policy_windows(parts: Sequence[DataPart], horizon: int, images: bool) -> tup
 
 
 def failure_steps(episode: Mapping[str, Any]) -> list[int]:
-    """Ground-truth failure times of a labelled episode (from the sim, stored in its metadata)."""
+    """Ground-truth failure times of a labelled episode (from the sim, stored in its metadata).
+
+    A failure the sim detected after the episode's last recorded frame (step == length) happened
+    during that frame's action, so it is dated to that frame.
+    """
     events = episode.get("failure_events") or []
-    return sorted(int(e["step"]) for e in events if isinstance(e, Mapping) and "step" in e)
+    last = int(episode.get("length", 0)) - 1
+    steps = (int(e["step"]) for e in events if isinstance(e, Mapping) and "step" in e)
+    return sorted({min(step, last) if last >= 0 else step for step in steps})
 
 
 def value_training_windows(parts: Sequence[DataPart], horizon: int, images: bool, stride: int = 2):

@@ -94,3 +94,10 @@ def test_trainer_service_trains_on_request_and_announces(processes, run_id, port
             client.call(Command(name="train", args=bad))
     assert announced.checkpoint_id == reply["checkpoint_id"] and announced.path == reply["path"]
     assert load_checkpoint(reply["path"], kind="policy").checkpoint_id == reply["checkpoint_id"]
+
+
+def test_failure_after_the_last_frame_is_dated_to_that_frame():
+    from services.trainer.data import failure_steps
+
+    episode = {"length": 450, "failure_events": [{"kind": "stalled", "step": 450}, {"kind": "x", "step": 30}]}
+    assert failure_steps(episode) == [30, 449]
