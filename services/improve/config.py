@@ -7,11 +7,11 @@ from pathlib import Path
 
 from shared.keys import check_segment
 
-# Per task: how many expert demos make an initial policy imperfect the way the paper's are, and
-# the shooter's c (16 on Coffee, whose skills take longer).
+# Per task: how many expert demos make an initial policy imperfect the way the paper's are, and the
+# paper's evaluation N (30 on Stack-3, 20 elsewhere). The shooter's c comes from the task class.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
-    "stack3": {"demos": 10, "consecutive_ok": 8, "eval_episodes": 30},
-    "drawer": {"demos": 10, "consecutive_ok": 8, "eval_episodes": 20},
+    "stack3": {"demos": 10, "eval_episodes": 30},
+    "drawer": {"demos": 10, "eval_episodes": 20},
 }
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
@@ -68,7 +68,10 @@ class ImproveConfig:
 
     @property
     def consecutive_ok(self) -> int:
-        return TASK_DEFAULTS.get(self.task, {}).get("consecutive_ok", 8)
+        """The shooter's c for this task (paper: 8, 16 on Coffee), declared by the task itself."""
+        from sim.registry import TASKS
+
+        return int(getattr(TASKS[self.task], "shooter_consecutive_ok", 8))
 
     @property
     def root(self) -> Path:
