@@ -81,11 +81,26 @@ class Processes:
                 self._changed.wait(min(remaining, 0.2))
         raise AssertionError(f"{needle!r} not printed within {timeout} s; output:\n{self.text(proc)}")
 
+    def service(self, module: str, run_id: str, port: int, *args: str, timeout: float = 90.0) -> subprocess.Popen:
+        """Start ``python -m <module>`` listening on the loopback ``port`` and wait until it is live."""
+        proc = self.start("-m", module, "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}", *args)
+        self.wait_for_line(proc, "live on run", timeout=timeout)
+        return proc
+
     def cleanup(self) -> None:
         for proc in self.children:
             if proc.poll() is None:
                 proc.kill()
             proc.wait(timeout=10)
+
+
+@pytest.fixture
+def bus(run_id, port):
+    """A peer Bus of this test's run connected to the loopback ``port`` (where the service under test listens)."""
+    from shared.bus import Bus, BusConfig
+
+    with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), run_id) as b:
+        yield b
 
 
 @pytest.fixture

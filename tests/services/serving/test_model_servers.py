@@ -9,21 +9,12 @@ from serving_helpers import HORIZON, SKILLS, observation
 
 from services.learning import load_checkpoint
 from services.serving.clients import PolicyClient, SkillLibraryClient, ValueClient
-from shared.bus import Bus, BusConfig
 from shared.errors import RemoteError
 from shared.messages import CheckpointAnnouncement, Command, Reply
 
 
 def start(processes, module, run_id, port, *args):
-    proc = processes.start("-m", module, "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}", *args)
-    processes.wait_for_line(proc, "live on run", timeout=90)
-    return proc
-
-
-@pytest.fixture
-def bus(run_id, port):
-    with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), run_id) as b:
-        yield b
+    return processes.service(module, run_id, port, *args)
 
 
 def test_policy_server_matches_the_local_model_and_names_its_checkpoint(processes, run_id, port, bus, checkpoints):
@@ -54,13 +45,14 @@ def test_hot_reload_under_concurrent_requests_drops_nothing(processes, run_id, p
     start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"], "--max-batch", "4")
     clients = [PolicyClient(bus, bus.keys.policy("stack3"), timeout=20) for _ in range(4)]
     assert clients[0].wait_available(10)
-    seen, errors, stop = [], [], threading.Event()
+    seen: dict[int, list[str]] = {i: [] for i in range(len(clients))}  # per client: its replies in order
+    errors, stop = [], threading.Event()
 
-    def hammer(client, seed):
+    def hammer(client, index):
         while not stop.is_set():
             try:
-                client.sample(observation(seed))
-                seen.append(client.last_checkpoint)
+                client.sample(observation(index))
+                seen[index].append(client.last_checkpoint)
             except Exception as exc:  # the test's point: there must be none
                 errors.append(exc)
 
@@ -72,16 +64,18 @@ def test_hot_reload_under_concurrent_requests_drops_nothing(processes, run_id, p
     announcer = bus.latched_publisher(bus.keys.checkpoint("policy/stack3"))
     announcer.put(CheckpointAnnouncement(model="policy/stack3", checkpoint_id=new, path=checkpoints["policy_b"]))
     deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and (not seen or seen[-1] != new):
+    while time.monotonic() < deadline and not all(s and s[-1] == new for s in seen.values()):
         time.sleep(0.05)
     time.sleep(0.3)
     stop.set()
     for t in threads:
         t.join()
     assert errors == []
-    assert seen[-1] == new and seen[0] != new
-    switched = seen.index(new)
-    assert all(c == new for c in seen[switched:])
+    for replies in seen.values():
+        # each client saw the old checkpoint, then (once the reload landed) only the new one
+        assert replies[0] != new and replies[-1] == new
+        switched = replies.index(new)
+        assert all(c == new for c in replies[switched:])
 
 
 def test_server_without_checkpoint_loads_the_announced_one(processes, run_id, port, bus, checkpoints):

@@ -5,7 +5,6 @@ import time
 import numpy as np
 import pytest
 
-from shared.bus import Bus, BusConfig
 from shared.errors import RemoteError
 from shared.messages import ActionChunk, EpisodeEvent, Frame, Observation
 from shared.robot import RemoteRobot
@@ -14,16 +13,7 @@ from sim.experts.rollout import run_task_demo
 
 
 def start_sim(processes, run_id, port, *extra):
-    proc = processes.start("-m", "services.sim", "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}",
-                           "--instance", "r0", "--task", "stack3", *extra)
-    processes.wait_for_line(proc, "live on run", timeout=60)
-    return proc
-
-
-@pytest.fixture
-def bus(run_id, port):
-    with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), run_id) as b:
-        yield b
+    return processes.service("services.sim", run_id, port, "--instance", "r0", "--task", "stack3", *extra)
 
 
 @pytest.fixture
