@@ -17,7 +17,7 @@ class ShooterConfig(ServiceConfig):
     task: str = option("stack3", "task: names the policy and value keys (srv/policy/<task>, srv/value/<task>)")
     skills_instance: str = option("0", "instance of the skills server whose library is shot")
     n_exec: int = option(8, "actions executed from each 16-step chunk before the next decision")
-    skill_exec: int = option(8, "actions a skill executes per chunk between the critic's checks")
+    skill_exec: int = option(4, "actions a skill executes per chunk between the critic's checks")
     tau: float = option(0.0, "value threshold below which a trial is triggered")
     consecutive_ok: int = option(8, "c: non-negative checks of a skill before the judge verifies (16 on Coffee)")
     max_skill_actions: int = option(100, "M: most actions a skill may execute per trial")

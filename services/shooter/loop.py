@@ -40,9 +40,10 @@ class ShootingParams:
     """The loop's parameters (paper defaults; c = 16 on Coffee)."""
 
     n_exec: int = 8  # actions executed from each H-step chunk of the policy before the next decision
-    # Actions a skill executes per chunk between the critic's checks (c checks = c x skill_exec actions
-    # before the judge verifies: long enough for the slowest skill, e.g. opening a drawer, ~55 steps).
-    skill_exec: int = 8
+    # Actions a skill executes per chunk between the critic's checks. Short: c checks (= c x skill_exec
+    # actions) then come soon after a short-horizon skill is done, before it drifts past its stage (measured
+    # on Drawer: repair success 0.26-0.30 with 4, 0.09-0.11 with 8); a skill not yet done is retried.
+    skill_exec: int = 4
     tau: float = 0.0  # trigger threshold on the value
     consecutive_ok: int = 8  # c: non-negative checks of a skill before the judge verifies it
     max_skill_actions: int = 100  # M: a skill's action budget per trial

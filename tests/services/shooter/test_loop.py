@@ -96,7 +96,7 @@ def test_trigger_select_accept_handback(robot):
     result = loop.run(seed=0)
     assert kinds(events)[:6] == ["episode_start", "trigger", "select", "skill_start", "verify", "handback"]
     (segment,) = result.segments
-    assert (segment.skill, segment.stage, segment.start, segment.end, segment.accepted) == ("pick_red", 0, 0, 16, True)
+    assert (segment.skill, segment.stage, segment.start, segment.end, segment.accepted) == ("pick_red", 0, 0, 8, True)
     assert result.status == "complete" and result.steps == 80
 
 
