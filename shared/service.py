@@ -160,6 +160,20 @@ def info_key(bus: Bus, role: str, instance: str) -> str:
 
 
 PARENT_ENV = "SKILLSHOT_PARENT_PID"
+SHUTDOWN_GRACE_S = 10.0  # a service asked to stop is gone by then, even if a handler or thread is stuck
+
+
+def _exit_if_stuck(grace_s: float) -> None:
+    """Arm a watchdog: a shutdown that hangs (a long job on a worker, a blocked session close) must not
+    leave the process behind; what matters is already on disk (datasets and checkpoints commit atomically)."""
+    def force() -> None:
+        log.error("shutdown took longer than %.0f s: exiting now", grace_s)
+        logging.shutdown()
+        os._exit(1)
+
+    timer = threading.Timer(grace_s, force)
+    timer.daemon = True
+    timer.start()
 
 
 def _die_with_parent() -> None:
@@ -187,7 +201,13 @@ def run_service(service_cls: type[Service], config_cls: type[ServiceConfig],
     logging.basicConfig(level=config.log_level.upper(),
                         format=f"%(asctime)s {service_cls.role}/{config.instance} %(levelname)s %(message)s")
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def on_signal(*_: object) -> None:
+        if not stop.is_set():
+            stop.set()
+            _exit_if_stuck(SHUTDOWN_GRACE_S)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     _die_with_parent()
     try:
         with Bus(config.bus_config(), config.run_id) as bus:

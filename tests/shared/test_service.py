@@ -71,3 +71,23 @@ def test_service_answers_info_and_stops_on_sigterm(processes, run_id, port):
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=10) == 0
     assert time.monotonic() - started < 5
+
+
+def test_a_service_stuck_in_shutdown_still_exits(processes, run_id, port, tmp_path):
+    # A service whose close() never returns: the watchdog armed by SIGTERM ends the process anyway.
+    script = tmp_path / "stuck.py"
+    script.write_text(
+        "import sys, threading\n"
+        "from services.router.service import RouterConfig, RouterService\n"
+        "from shared.service import run_service\n"
+        "class Stuck(RouterService):\n"
+        "    def close(self):\n"
+        "        threading.Event().wait()\n"
+        "sys.exit(run_service(Stuck, RouterConfig))\n")
+    proc = processes.start(str(script), "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}")
+    processes.wait_for_line(proc, "live on run")
+    started = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 1
+    assert time.monotonic() - started < 20
+    processes.wait_for_line(proc, "shutdown took longer than", timeout=5)
