@@ -107,9 +107,7 @@ def _tray_xml() -> str:
 class SpongeWiping(PickSponge):
     name: ClassVar[str] = "sponge_wiping"
     instruction: ClassVar[str] = "pick up the sponge, wipe the white bowl clean, then put the sponge in the tray"
-    time_limit_s: ClassVar[float] = 45.0
-    control_hz: ClassVar[float] = CONTROL_HZ
-    shooter_consecutive_ok: ClassVar[int] = SHOOTER_CONSECUTIVE_OK
+    time_limit_s: ClassVar[float] = 45.0  # control rate and the shooter's c are Pick Sponge's
     stages: ClassVar[tuple[Stage, ...]] = (
         Stage("pick_sponge", "pick", "pick up the sponge", "sponge"),
         Stage("wipe_bowl", "wipe", "wipe the inside of the white bowl with the sponge", "sponge", "bowl"),
