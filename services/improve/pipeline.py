@@ -70,7 +70,7 @@ class Experiment:
         self.collect_client = op("shooter", ROBOT, "collect")
         self.evaluate_client = op("shooter", ROBOT, "evaluate")
         self.flush = op("recorder", "0", "flush", 120.0)
-        self.policy_info = op("policy", "0", "info", 10.0)
+        self.info = {role: op(role, "0", "info", 10.0) for role in ("policy", "skills", "value")}
         self.announcers: dict[str, Any] = {}
         self.events: list[EpisodeEvent] = []
         self._events_lock = threading.Lock()
@@ -106,13 +106,14 @@ class Experiment:
     def _train(self, job: TrainJob) -> dict[str, Any]:
         return self.trainer.call(Command(name="train", args=job.to_dict())).data
 
-    def _wait_policy(self, checkpoint_id: str, timeout: float = 120.0) -> None:
+    def _wait_loaded(self, role: str, checkpoint_id: str, timeout: float = 120.0) -> None:
+        """Until the ``role`` server (policy, skills, value) serves the announced checkpoint."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if self.policy_info.call(Command(name="info")).data.get("checkpoint") == checkpoint_id:
+            if self.info[role].call(Command(name="info")).data.get("checkpoint") == checkpoint_id:
                 return
             time.sleep(0.2)
-        raise TimeoutError(f"the policy server did not load checkpoint {checkpoint_id} within {timeout:.0f} s")
+        raise TimeoutError(f"the {role} server did not load checkpoint {checkpoint_id} within {timeout:.0f} s")
 
     def _with_bar(self, desc: str, total: int, call: Callable[[], Reply]) -> dict[str, Any]:
         self._bar = tqdm(total=total, desc=desc, unit="ep")
@@ -123,7 +124,12 @@ class Experiment:
             self._bar = None
 
     def _path(self, name: str) -> Path:
-        return self.root / "data" / name
+        """Initial data (D_0, skill demos, labelled rollouts) beside the recorder's rounds.
+
+        Everything a trainer reads lies under ``<out>/datasets`` and ``<out>/checkpoints``, the two
+        volumes every container of compose.yaml mounts: ``--out /data`` runs on a containerised stack.
+        """
+        return self.root / "datasets" / self.bus.keys.run_id / "initial" / name
 
     def _training(self, steps: int, **extra: Any) -> dict[str, Any]:
         return {"steps": steps, "batch_size": self.cfg.batch_size, "seed": self.cfg.seed,
@@ -156,7 +162,8 @@ class Experiment:
         self._announce(f"value/{cfg.task}", value)
         current = self.state.data["rounds"][-1]["update"] if self.state.data["rounds"] else policy
         self._announce(f"policy/{cfg.task}", current)
-        self._wait_policy(current["checkpoint_id"])
+        for role, checkpoint in (("skills", skills), ("value", value), ("policy", current)):
+            self._wait_loaded(role, checkpoint["checkpoint_id"])
         self._timed("eval0", lambda: self._evaluate("initial policy"))
         for k in range(len(self.state.data["rounds"]), cfg.rounds):
             current = self._round(k, current)
@@ -209,7 +216,7 @@ class Experiment:
                                       train=self._training(cfg.finetune_steps, lr=cfg.finetune_lr,
                                                            warmup_steps=50)))
         update["wall_s"] = round(time.monotonic() - started, 2)
-        self._wait_policy(update["checkpoint_id"])
+        self._wait_loaded("policy", update["checkpoint_id"])
         started = time.monotonic()
         evaluation = self._evaluate(f"round {k} policy")
         evaluation["wall_s"] = round(time.monotonic() - started, 2)

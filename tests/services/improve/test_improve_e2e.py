@@ -43,3 +43,12 @@ def test_tiny_improve_survives_a_kill_and_resumes_to_a_valid_report(processes, t
         dataset = out / "datasets" / "improve" / f"round-{k}" / "r0"
         if (dataset / "meta" / "info.json").exists():  # rollouts that were all discarded leave none
             assert validate(dataset).ok
+
+    # `skillshot eval` of the final checkpoint, in-process on the same evaluation scenes
+    final = results["rounds"][-1]["checkpoint"]
+    evaluation = processes.start("-m", "shared.cli", "eval", "--checkpoint", final["path"], "--task", "drawer",
+                                 "--episodes", "1", "--out", str(tmp_path / "eval"))
+    assert evaluation.wait(timeout=300) == 0, processes.text(evaluation)
+    scored = json.loads((tmp_path / "eval" / "eval.json").read_text())
+    assert scored["policy"] == final["checkpoint_id"] and scored["success"]["n"] == 1
+    assert scored["episodes"][0]["seed"] == results["rounds"][-1]["eval"]["episodes"][0]["seed"]
