@@ -18,6 +18,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "dataset": ("shared.dataset.cli:main", "inspect or validate a dataset (info | validate)"),
     "view": ("services.recorder.visualize:main", "write or open a Rerun recording of a stored episode"),
     "improve": ("services.improve.cli:main", "the main job: autonomous improvement rounds and a report"),
+    "eval": ("services.shooter.cli:eval_main", "unaided evaluation of a task policy (in-process or on a running stack)"),
+    "shoot": ("services.shooter.cli:shoot_main", "shooting rollouts on a running stack, recorded by its recorder"),
     "train": ("services.trainer.cli:main", "train or fine-tune a policy, skill library or value model"),
 }
 

@@ -26,6 +26,12 @@ class EpisodeOutcome:
     steps: int
     failures: tuple[str, ...]  # kinds of the failure events, in order
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EpisodeOutcome:
+        """The inverse of ``dataclasses.asdict`` (as an ``evaluate`` reply carries it)."""
+        return cls(seed=int(data["seed"]), success=bool(data["success"]), progress=float(data["progress"]),
+                   steps=int(data["steps"]), failures=tuple(data["failures"]))
+
 
 def run_episode(robot: Robot, policy: ChunkSource, instruction: str, seed: int, n_exec: int = 8,
                 on_step: Callable[[], None] | None = None) -> EpisodeOutcome:
@@ -64,5 +70,10 @@ def evaluate(robot: Robot, policy: ChunkSource, instruction: str, seeds: Sequenc
         outcomes.append(outcome)
         if progress is not None:
             progress(outcome)
+    return summarize(outcomes)
+
+
+def summarize(outcomes: Sequence[EpisodeOutcome]) -> Evaluation:
+    """Success and progress estimates (bootstrap 95 % CIs) over the given episodes."""
     return Evaluation(success=bootstrap([float(o.success) for o in outcomes]),
                       progress=bootstrap([o.progress for o in outcomes]), episodes=tuple(outcomes))
