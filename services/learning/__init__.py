@@ -13,7 +13,7 @@ Typical use::
 from services.learning.checkpoint import CheckpointError, CheckpointInfo, load_checkpoint, save_checkpoint
 from services.learning.config import ModelConfig, TrainConfig, ValueModelConfig
 from services.learning.features import ArrayWindows, ObservationSpec, SpecMismatch, observation_to_features
-from services.learning.policy import ChunkPolicy, FlowPolicy, InstructedPolicy, SkillModel
+from services.learning.policy import ChunkPolicy, FlowPolicy, InstructedPolicy, SkillLibrary, SkillModel
 from services.learning.train import TrainResult, WindowSampler, train
 from services.learning.value import ChunkCritic, ValueEstimate, ValueModel
 from services.learning.value_labels import (
@@ -27,7 +27,7 @@ from services.learning.value_labels import (
 
 __all__ = [
     "ArrayWindows", "CheckpointError", "CheckpointInfo", "ChunkCritic", "ChunkPolicy", "FlowPolicy", "InstructedPolicy",
-    "ModelConfig", "ObservationSpec", "ScoredEpisode", "SkillModel", "SpecMismatch", "TrainConfig",
+    "ModelConfig", "ObservationSpec", "ScoredEpisode", "SkillLibrary", "SkillModel", "SpecMismatch", "TrainConfig",
     "TrainResult", "TriggerReport", "ValueEstimate", "ValueModel", "ValueModelConfig", "WindowSampler",
     "load_checkpoint", "observation_to_features", "save_checkpoint", "score_episode", "train",
     "trigger_report", "value_targets", "value_windows",

@@ -129,6 +129,23 @@ class SkillModel(FlowPolicy):
         return InstructedPolicy(self, self.skills[name])
 
 
+class SkillLibrary:
+    """A skill model as the shooter's skill library, in this process.
+
+    The interface of :class:`services.shooter.interfaces.SkillLibrary`, as
+    :class:`services.serving.clients.SkillLibraryClient` is over the bus: either drives a loop.
+    """
+
+    def __init__(self, model: SkillModel):
+        self.model = model
+
+    def descriptions(self) -> dict[str, str]:
+        return dict(self.model.skills)
+
+    def sample(self, skill: str, obs: Observation, noise: np.ndarray | None = None) -> np.ndarray:
+        return self.model.for_skill(skill).sample(obs, noise)
+
+
 class InstructedPolicy(ChunkPolicy):
     """A :class:`ChunkPolicy` with its instruction fixed, whatever ``obs["instruction"]`` says."""
 

@@ -62,6 +62,10 @@ class ChunkCritic(ABC):
         batch_noise = None if noise is None else np.asarray(noise, dtype=np.float32)[None]
         return self.score_batch([obs], np.asarray(chunk, dtype=np.float32)[None], batch_noise)
 
+    def value(self, obs: Mapping[str, Any], chunk: np.ndarray) -> float:
+        """V(o, chunk) alone: the shooter's :class:`~services.shooter.interfaces.Critic` (as the value client)."""
+        return float(self.score(obs, chunk).value[0])
+
 
 class ActionChunkEncoder(nn.Module):
     """Per-step action tokens (linear embedding + learned position) flattened through an MLP."""

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from serving_helpers import HORIZON, SKILLS, observation
 
-from services.learning import load_checkpoint
+from services.learning import SkillLibrary, load_checkpoint
 from services.serving.clients import PolicyClient, SkillLibraryClient, ValueClient
 from shared.errors import RemoteError
 from shared.messages import CheckpointAnnouncement, Command, Reply
@@ -107,6 +107,10 @@ def test_skills_server_lists_and_serves_each_skill(processes, run_id, port, bus,
     np.testing.assert_allclose(library.sample("pick_red", obs, noise),
                                local.for_skill("pick_red").sample(obs, noise), atol=1e-5)
     assert library.sample("place_red_on_green", obs).shape == (HORIZON, 7)
+    in_process = SkillLibrary(local)  # the shooter's SkillLibrary interface without a network
+    assert in_process.descriptions() == library.descriptions()
+    np.testing.assert_allclose(in_process.sample("pick_red", obs, noise), library.sample("pick_red", obs, noise),
+                               atol=1e-5)
 
 
 def test_value_server_scores_like_the_local_model(processes, run_id, port, bus, checkpoints):
@@ -117,5 +121,7 @@ def test_value_server_scores_like_the_local_model(processes, run_id, port, bus, 
     chunk = np.zeros((HORIZON, 7), np.float32)
     score = critic.score(obs, chunk)
     assert np.isfinite(score.value) and score.predicted_state.shape == (9,) and score.checkpoint
+    local = load_checkpoint(checkpoints["value"], kind="value")
+    assert np.isfinite(local.value(obs, chunk)) and isinstance(local.value(obs, chunk), float)  # the Critic side
     with pytest.raises(RemoteError, match="actions: shape"):
         critic.value(obs, np.zeros((8, 7), np.float32))
