@@ -151,7 +151,13 @@ class ShootingLoop:
 
     def run(self, seed: int, kind: str = "shooting", round_index: int = 0, dataset: str = "default",
             checkpoint: str = "") -> RolloutResult:
-        first = self.robot.reset(seed)
+        try:
+            first = self.robot.reset(seed)
+        except (BusError, ValueError) as exc:  # no episode began: nothing to announce or discard
+            error = f"{type(exc).__name__}: {exc}"
+            log.error("rollout seed %d could not start: %s", seed, error)
+            return RolloutResult(seed=seed, episode=-1, status="failed-infrastructure", steps=0,
+                                 judge_complete=False, error=error)
         ro = _Rollout(episode=first.observation.episode, obs=first.observation, done=first.done)
         self._event("episode_start", ro, task=self.instruction, kind=kind, round=round_index, dataset=dataset,
                     policy_checkpoint=checkpoint, meta={"seed": seed})

@@ -22,7 +22,8 @@ from services.judge.client import JudgeClient
 from services.serving.clients import PolicyClient, SkillLibraryClient, ValueClient
 from services.shooter.config import ShooterConfig
 from services.shooter.evaluate import evaluate
-from services.shooter.loop import ShootingLoop
+from services.shooter.loop import RolloutResult, ShootingLoop
+from shared.errors import BusError
 from shared.messages import Command, EpisodeEvent, Reply
 from shared.robot import RemoteRobot
 from shared.service import Service
@@ -51,6 +52,7 @@ class ShooterService(Service):
         self.events = bus.publisher(bus.keys.events(cfg.instance), lossless=True, express=False)
         self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="shooter")
         self.rollouts = 0
+        self._task_spec: tuple[str, list[str]] | None = None
         key = lambda op: bus.keys.service_op(self.role, cfg.instance, op)  # noqa: E731
         bus.serve(key("collect"), self.collect, Command, self.role, executor=self.worker)
         bus.serve(key("evaluate"), self.evaluate, Command, self.role, executor=self.worker)
@@ -60,13 +62,23 @@ class ShooterService(Service):
                                      data=data))
 
     def _instruction(self) -> tuple[str, list[str]]:
-        spec = self.robot.describe()
-        return spec["instruction"], [s["name"] for s in spec["stages"]]
+        """The task's instruction and stage names (asked once: a restarted sim runs the same task)."""
+        if self._task_spec is None:
+            spec = self.robot.describe()
+            self._task_spec = spec["instruction"], [s["name"] for s in spec["stages"]]
+        return self._task_spec
 
     def collect(self, command: Command) -> Reply:
         seeds = _seeds(command)
         shoot = bool(command.args.get("shoot", True))
-        instruction, stages = self._instruction()
+        try:
+            instruction, stages = self._instruction()
+        except BusError as exc:  # the sim is down: every rollout fails as infrastructure, the job goes on
+            error = f"{type(exc).__name__}: {exc}"
+            log.error("collect: cannot describe robot %s: %s", self.config.instance, error)
+            return Reply(data={"rollouts": [RolloutResult(seed=s, episode=-1, status="failed-infrastructure", steps=0,
+                                                          judge_complete=False, error=error).summary()
+                                            for s in seeds]})
         loop = ShootingLoop(self.robot, self.policy, self.critic if shoot else None, self.skills if shoot else None,
                             self.judge, self.config.params(shoot), self._emit, instruction, stages)
         results = []

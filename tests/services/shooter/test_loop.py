@@ -5,7 +5,7 @@ import pytest
 
 from services.shooter.loop import ShootingLoop, ShootingParams
 from services.sim.robot import SimRobot
-from shared.errors import RequestTimeout
+from shared.errors import RequestTimeout, ServiceUnavailable
 from shared.messages import JudgeVerdict
 from sim.env import Env
 
@@ -154,6 +154,18 @@ def test_service_timeout_ends_rollout_as_infrastructure_failure_and_next_runs(ro
     assert result.status == "failed-infrastructure" and "value service" in result.error
     assert kinds(events)[-2:] == ["infrastructure_failure", "discard"]
     assert loop.run(seed=1).status == "complete"
+
+
+def test_sim_down_at_reset_is_an_infrastructure_failure_without_events(robot):
+    class DeadRobot:
+        def reset(self, seed=None):
+            raise ServiceUnavailable("skillshot/x/robot/r0/sim/reset", "sim")
+
+    loop, events = make_loop(robot, ScriptedCritic([0.5]), ScriptedJudge())
+    loop.robot = DeadRobot()
+    result = loop.run(seed=3)
+    assert result.status == "failed-infrastructure" and "sim service" in result.error and result.steps == 0
+    assert events == []  # no episode began, so none is announced (or left open in the recorder)
 
 
 def test_evaluation_mode_uses_no_critic_or_skills(robot):
