@@ -1,7 +1,8 @@
 # skillshot stack: `docker compose up` (or `podman-compose up`).
 # Every service joins the bus through the Zenoh router; to put one on another host, run it
 # there with SKILLSHOT_CONNECT=tcp/<this-host>:7447 (see README). The service list must
-# match shared/services.py (tests/test_compose.py checks it).
+# match shared/services.py (tests/test_compose.py checks it). SKILLSHOT_TASK picks the task of
+# sim, policy, value and shooter (default stack3).
 name: skillshot
 
 x-skillshot-service: &skillshot-service
@@ -38,7 +39,11 @@ services:
 
   sim:
     <<: *skillshot-service
-    command: ["sim", "--task", "stack3", "--instance", "r0"]
+    command: ["sim", "--task", "${SKILLSHOT_TASK:-stack3}", "--instance", "r0"]
+    environment:
+      <<: *skillshot-env
+      # cameras the sim renders; SKILLSHOT_CAMERAS= (empty) for a state-only stack
+      SKILLSHOT_CAMERAS: ${SKILLSHOT_CAMERAS-front,wrist}
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "sim/r0"]
       interval: 10s
@@ -48,7 +53,7 @@ services:
 
   policy:
     <<: *skillshot-service
-    command: ["policy", "--task", "stack3", "--instance", "0"]
+    command: ["policy", "--task", "${SKILLSHOT_TASK:-stack3}", "--instance", "0"]
     environment:
       <<: *skillshot-env
       SKILLSHOT_CHECKPOINT: ${SKILLSHOT_POLICY_CHECKPOINT:-}
@@ -88,7 +93,7 @@ services:
 
   value:
     <<: *skillshot-service
-    command: ["value", "--task", "stack3", "--instance", "0"]
+    command: ["value", "--task", "${SKILLSHOT_TASK:-stack3}", "--instance", "0"]
     environment:
       <<: *skillshot-env
       SKILLSHOT_CHECKPOINT: ${SKILLSHOT_VALUE_CHECKPOINT:-}
@@ -142,7 +147,7 @@ services:
 
   shooter:
     <<: *skillshot-service
-    command: ["shooter", "--task", "stack3", "--instance", "r0"]
+    command: ["shooter", "--task", "${SKILLSHOT_TASK:-stack3}", "--instance", "r0"]
     healthcheck:
       test: ["CMD", "skillshot", "status", "--run-id", "${SKILLSHOT_RUN_ID:-default}", "--connect", "tcp/router:7447", "--require", "shooter/r0"]
       interval: 10s

@@ -83,6 +83,9 @@ class ShooterService(Service):
                             self.judge, self.config.params(shoot), self._emit, instruction, stages)
         results = []
         for seed in seeds:
+            # a robot that is restarting gets up to sim_timeout_s to come back before this rollout
+            # fails as infrastructure (a dead one is still reported within that bounded time)
+            self.robot.wait_available(self.config.sim_timeout_s)
             result = loop.run(seed, kind=command.args.get("kind", "shooting"),
                               round_index=int(command.args.get("round", 0)),
                               dataset=str(command.args.get("dataset", "default")),

@@ -12,11 +12,17 @@
 #    compose healthcheck passes;
 # 4. end to end: tests/containers/shoot_once.py in a one-off container drives the sim and
 #    publishes episode events; the recorded dataset in the `datasets` volume must validate;
-# 5. kill -9 of the sim container's process: `skillshot status --require sim/r0` must fail,
-#    then the restart policy must bring it back and a second job must be recorded;
-# 6. two hosts: a second sim on its own isolated network, attached only through the router,
+# 5. the shooting job: `skillshot improve --connect` (1 tiny round) in a one-off container trains
+#    the policy, skills and value model through the trainer service (the servers hot-reload the
+#    announced checkpoints), shoots, retains, fine-tunes and evaluates; then `skillshot shoot`
+#    rollouts must be recorded in the volume;
+# 6. kill -9 of the sim container's process while a shooting rollout runs: `skillshot status
+#    --require sim/r0` must fail, the rollout must end as failed-infrastructure (no hang), the
+#    restart policy must bring the sim back and the next rollout must run; kill -9 of the recorder:
+#    reported, restarted, and it appends to the same dataset;
+# 7. two hosts: a second sim on its own isolated network, attached only through the router,
 #    is driven and recorded the same way;
-# 7. tears everything down (containers, networks, volumes; the images stay as a cache).
+# 8. tears everything down (containers, networks, volumes; the images stay as a cache).
 #
 # Environment: SKILLSHOT_CACHE (default /var/cache/skillshot), SKILLSHOT_TORCH_WHEEL (the CPU
 # torch wheel), SKILLSHOT_CONTAINERS_FRESH=1 (drop the cached base tarball and images first),
@@ -37,6 +43,11 @@ FAR_NET=${PROJECT}_far
 PROBE=${PROJECT}_probe
 FAR_SIM=${PROJECT}_far_sim
 RUN_ID=containers  # not "default": checks that the run id reaches every service and healthcheck
+TASK=drawer  # short episodes; compose.yaml hands it to sim, policy, value and shooter
+# the shooting job: a tiny `skillshot improve` (what runs is what users run, only smaller)
+IMPROVE_ARGS=(--task "$TASK" --rounds 1 --demos 2 --skill-demos 2 --labelled-rollouts 3 --rollouts 2
+              --eval-episodes 2 --policy-steps 30 --skill-steps 30 --value-steps 30 --finetune-steps 10
+              --batch-size 32 --threads 1)
 ROUTER_PORT=7447  # replaced by a free port in stack_up (another stack may hold 7447)
 LIVE_TARGET_S=60
 BUILD_TARGET_S=600
@@ -49,7 +60,9 @@ WORK=$(mktemp -d /tmp/skillshot-containers.XXXXXX)
 log() { printf '[containers %(%H:%M:%S)T] %s\n' -1 "$*"; }
 record() { RESULTS+=("$(printf '%-4s %-44s %s' "$1" "$2" "${3:-}")"); [ "$1" != FAIL ] || FAILED=1; }
 
-# check NAME FUNCTION: run it with errexit on, record PASS/FAIL, keep going.
+# check NAME FUNCTION: run it with errexit on, record PASS/FAIL (and LAST_RC), keep going.
+# Never call it inside `if`, `||` or `&&`: bash ignores errexit in everything run from there,
+# and a failing step in the middle of FUNCTION would go unnoticed.
 check() {
     local name=$1 rc t0=$SECONDS; shift
     log "--- $name"
@@ -58,18 +71,22 @@ check() {
     rc=$?
     set -e
     if [ $rc -eq 0 ]; then record PASS "$name" "$((SECONDS - t0)) s"; else record FAIL "$name" "exit $rc"; fi
-    return $rc
+    LAST_RC=$rc
 }
 # need NAME FUNCTION: like check, but nothing after it can run without it.
-need() { check "$@" || { log "FATAL: $1 failed; stopping"; exit 1; }; }
+need() {
+    check "$@"
+    [ "$LAST_RC" = 0 ] || { log "FATAL: $1 failed; stopping"; exit 1; }
+}
 
 # compose.yaml as users run it, plus: the skillshot image as the router (no registry here), and
 # on a machine without an NVIDIA GPU the GPU reservations reset (the services fall back to CPU).
 compose() {
     local files=(-f "$REPO/compose.yaml" -f "$REPO/tests/containers/compose.router.yaml")
     [ -f "$WORK/compose.cpu.yaml" ] && files+=(-f "$WORK/compose.cpu.yaml")
+    # a state-only stack (SKILLSHOT_CAMERAS empty), as `skillshot improve` runs by default
     SKILLSHOT_IMAGE=$IMAGE ZENOH_ROUTER_IMAGE=$IMAGE SKILLSHOT_ROUTER_PORT=$ROUTER_PORT SKILLSHOT_RUN_ID=$RUN_ID \
-        "$CACHE/venv/bin/podman-compose" --project-name "$PROJECT" "${files[@]}" "$@"
+        SKILLSHOT_TASK=$TASK SKILLSHOT_CAMERAS="" "$CACHE/venv/bin/podman-compose" --project-name "$PROJECT" "${files[@]}" "$@"
 }
 write_cpu_override() {
     [ -e /dev/nvidia0 ] && return 0
@@ -94,11 +111,17 @@ status_require() {
     for member in "$@"; do args+=(--require "$member"); done
     probe "${args[@]}"
 }
-# a one-off container on network $1 running python with shoot_once.py mounted
-shoot() {
-    local net=$1; shift
-    podman run --rm --network "$net" -v "$REPO/tests/containers/shoot_once.py:/work/shoot_once.py:ro,Z" \
-        --entrypoint python "$IMAGE" /work/shoot_once.py --run-id "$RUN_ID" "$@"
+# a one-off container on network $1 running one of the suite's scripts (tests/containers/*.py)
+script() {
+    local net=$1 name=$2; shift 2
+    podman run --rm --network "$net" -v "$REPO/tests/containers:/work:ro,Z" \
+        --entrypoint python "$IMAGE" "/work/$name" --run-id "$RUN_ID" "$@"
+}
+shoot() { local net=$1; shift; script "$net" shoot_once.py --task "$TASK" "$@"; }
+# a one-off skillshot command on the stack's network with the stack's two volumes mounted
+job() {
+    podman run --rm --network "$NET" -v "${PROJECT}_datasets:/data/datasets" \
+        -v "${PROJECT}_checkpoints:/data/checkpoints" "$IMAGE" "$@"
 }
 dataset() {
     podman run --rm -v "${PROJECT}_datasets:/data/datasets:ro" "$IMAGE" dataset "$@"
@@ -349,19 +372,65 @@ kill_service() {
     [ "$now" -gt "$restarts" ]
 }
 
-kill_sim() {
-    kill_service sim sim/r0
-    # the restarted sim serves a job again. Whether the recorder records it is reported, not
-    # required: a restarted sim numbers its episodes from 0 again, and the recorder drops
-    # episode ids it has already closed (known issue, reported in the run summary).
+# The shooting job of a user: a tiny improvement round on the running stack. The JSON line it
+# ends with, and its results.json (written into the checkpoints volume), must show every rollout
+# accounted for and no failing service.
+shooting_job() {
+    local log=$WORK/improve.log
+    job improve --connect tcp/router:7447 --run-id "$RUN_ID" --out /data "${IMPROVE_ARGS[@]}" 2>&1 \
+        | tr '\r' '\n' | grep -v 'it/s]$' | tee "$log" | grep -E '^\[|skillshot improve|unaided' || true
+    grep -q '"final_success"' "$log" || { tail -n 30 "$log"; return 1; }
+    podman run --rm -v "${PROJECT}_checkpoints:/data/checkpoints:ro" --entrypoint python "$IMAGE" -c '
+import glob, json, sys
+ids = sorted(glob.glob("/data/checkpoints/*/meta.json"))
+kinds = sorted({json.load(open(p))["kind"] for p in ids})
+print(f"checkpoints volume: {len(ids)} checkpoints, kinds {kinds}")
+sys.exit(0 if {"policy", "skill", "value"} <= set(kinds) else 1)'
+    # shooting rollouts (critic, judge, skills) and one of the policy alone: all recorded or discarded
     local out
-    out=$(shoot "$NET" --connect tcp/router:7447 --robot r0 --episodes 1 --steps 16 --seed 7 \
-            --allow-unrecorded --flush-timeout 8)
-    echo "$out"
-    case $out in
-        *'"recorded": true'*) echo "$out" >"$WORK/sim_restart_recorded" ;;
-        *) echo "known issue: the episode after the sim's restart was not recorded" ;;
-    esac
+    out=$(job shoot --connect tcp/router:7447 --run-id "$RUN_ID" --seeds 500-501 --dataset shoot --flush | tail -n 1)
+    echo "shooting rollouts: $out"
+    out=$(job shoot --connect tcp/router:7447 --run-id "$RUN_ID" --seeds 502 --dataset shoot --no-shoot --flush \
+          | tail -n 1)
+    echo "unaided rollout: $out"
+    dataset validate "/data/datasets/$RUN_ID/shoot/r0"
+    local n
+    n=$(episodes_in "/data/datasets/$RUN_ID/shoot/r0")
+    echo "datasets volume: /data/datasets/$RUN_ID/shoot/r0 holds $n episodes"
+    [ "$n" -ge 1 ]
+}
+
+# kill -9 of the sim while a shooting rollout runs: the stack reports it, the rollout ends as
+# failed-infrastructure instead of hanging, the restart policy brings the sim back, the next runs.
+kill_sim() {
+    local cue=$WORK/await.log bg=$WORK/shoot_killed.log deadline
+    script "$NET" await_event.py --connect tcp/router:7447 --robot r0 --kind episode_start --timeout 120 \
+        >"$cue" 2>&1 &
+    local cue_pid=$!
+    deadline=$((SECONDS + 60))
+    until grep -q '"ready"' "$cue"; do
+        [ $SECONDS -lt $deadline ] && kill -0 "$cue_pid" 2>/dev/null || { cat "$cue"; return 1; }
+        sleep 0.2
+    done
+    # several rollouts, so one is surely running when the cue arrives: that one must end as
+    # failed-infrastructure (never hang); the shooter waits (bounded) for the restarted sim, so
+    # the later ones must run again
+    job shoot --connect tcp/router:7447 --run-id "$RUN_ID" --seeds 600-607 --dataset killed --timeout 60 \
+        >"$bg" 2>&1 &
+    local shoot_pid=$!
+    wait "$cue_pid" || { cat "$cue"; return 1; }
+    kill_service sim sim/r0
+    local t0=$SECONDS
+    wait "$shoot_pid" || { echo "the interrupted shoot job failed:"; tail -n 20 "$bg"; return 1; }
+    echo "interrupted job ended $((SECONDS - t0)) s after the sim was back: $(tail -n 1 "$bg")"
+    grep -q '"failed-infrastructure": [1-9]' "$bg" || { tail -n 20 "$bg"; return 1; }
+    grep -Eq '"(complete|incomplete|discarded)": [1-9]' "$bg" || { echo "no rollout ran after the restart"; return 1; }
+    local out
+    out=$(job shoot --connect tcp/router:7447 --run-id "$RUN_ID" --seeds 601 --dataset killed --no-shoot --flush \
+          | tail -n 1)
+    echo "next rollout: $out"
+    case $out in *'"recorded": 1'*) ;; *) return 1 ;; esac
+    dataset validate "/data/datasets/$RUN_ID/killed/r0"
 }
 
 kill_recorder() {
@@ -388,7 +457,7 @@ two_hosts() {
     log "router is $ip on $FAR_NET; starting sim r1 there"
     podman run -d --name "$FAR_SIM" --network "$FAR_NET" -e SKILLSHOT_RUN_ID="$RUN_ID" \
         -e SKILLSHOT_CONNECT="tcp/$ip:7447" -e SKILLSHOT_MODE=peer \
-        "$IMAGE" sim --task stack3 --instance r1 >/dev/null
+        -e SKILLSHOT_CAMERAS="" "$IMAGE" sim --task "$TASK" --instance r1 >/dev/null
     # the far side cannot reach the recorder directly (as on another host behind the router)
     local recorder_ip
     recorder_ip=$(podman inspect "$(ctr recorder)" --format "{{(index .NetworkSettings.Networks \"$NET\").IPAddress}}")
@@ -423,16 +492,12 @@ need "compose up: all services live" stack_up
 ROUTER_PORT=$(cat "$WORK/router_port"); LIVE_S=$(cat "$WORK/live_s")
 EXPECTED=$(expected_members)
 SERVICE_NAMES=$(for m in $EXPECTED; do echo "${m%%/*}"; done)
-check "compose healthchecks healthy" compose_healthy || true
-check "end to end: episodes recorded + validated" end_to_end || true
-check "kill -9 sim: reported, restarted, serves" kill_sim || true
-check "kill -9 recorder: reported, restarted, appends" kill_recorder || true
-check "two hosts: sim on a far network via router" two_hosts || true
+check "compose healthchecks healthy" compose_healthy
+check "end to end: episodes recorded + validated" end_to_end
+check "shooting job: improve round + shoot, recorded" shooting_job
+check "kill -9 sim mid-rollout: reported, restarted" kill_sim
+check "kill -9 recorder: reported, restarted, appends" kill_recorder
+check "two hosts: sim on a far network via router" two_hosts
 record INFO "image build (from local base)" "${BUILD_S} s (target <= ${BUILD_TARGET_S} s)"
 record INFO "image size" "$((IMAGE_SIZE / 1000000)) MB"
 record INFO "compose up -> all live" "${LIVE_S} s (target <= ${LIVE_TARGET_S} s)"
-if [ -f "$WORK/sim_restart_recorded" ]; then
-    record INFO "episode after a sim restart" "recorded (the known issue is fixed)"
-else
-    record KNWN "episode after a sim restart" "not recorded: restarted sim reuses episode ids"
-fi
