@@ -69,6 +69,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skillshot improve: {exc}", file=sys.stderr)
         return 2
     cfg.root.mkdir(parents=True, exist_ok=True)
+    # This process only runs batch-1 inference (labelled rollouts, trigger audit; training is the
+    # trainer's): one torch thread, as the model servers use, is ~20x faster here than two
+    # threads contending with the stack's processes for 2 cores.
+    import torch
+
+    torch.set_num_threads(1)
     started = time.monotonic()
     stack = None
     if args.connect:

@@ -75,10 +75,13 @@ def _write(evaluation: Evaluation, label: str, out: Path | None) -> None:
 
 
 def _eval_local(args: argparse.Namespace, seeds: list[int]) -> tuple[Evaluation, str]:
+    import torch
+
     from services.learning import load_checkpoint
     from services.sim.robot import SimRobot
     from sim.env import Env
 
+    torch.set_num_threads(args.torch_threads)
     policy = load_checkpoint(args.checkpoint, kind="policy")
     env = Env(args.task, cameras=tuple(c for c in args.cameras.split(",") if c))
     robot = SimRobot("eval", env)
@@ -112,6 +115,8 @@ def eval_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", default="stack3", help="sim task (in-process evaluation)")
     parser.add_argument("--cameras", default="", help="cameras of the in-process sim (an rgb policy needs front,wrist)")
     parser.add_argument("--n-exec", type=int, default=8, help="actions executed per chunk (in-process)")
+    parser.add_argument("--torch-threads", type=int, default=1,
+                        help="torch threads of the in-process policy (1: batch-1 inference gains nothing from more)")
     parser.add_argument("--episodes", type=int, default=0, help="N (0: the task's default, 30 Stack-3 / 20 else)")
     parser.add_argument("--seeds", type=_seed_list, help="explicit seeds instead of the evaluation range")
     parser.add_argument("--out", type=Path, help="also write eval.json and eval.md here")

@@ -1,0 +1,134 @@
+"""Shooting-loop benchmark: ``python bench/improve.py [--modes state,rgb] [--quick-run]``.
+
+In one run, per observation mode (``state``: proprio + object poses; ``rgb``: two 96 x 96 cameras
+rendered by the sim, consumed by CNN encoders):
+
+1. a tiny ``skillshot improve`` round on a stack of separate processes (sim, policy, skills,
+   value, judge, recorder, trainer, shooter, router) makes small real checkpoints and runs the
+   round's shooting rollouts in lock-step through the shooter service: every chunk a policy
+   request, a value request, and, when V < tau, judge and skill requests; every frame published
+   to the recorder. Its closed-loop control rate (executed actions / wall time of the collect
+   request) is the bus rate (targets: >= 200 Hz with state, >= 15 Hz with cameras);
+2. the same loop (:class:`ShootingLoop`) in this process on the same checkpoints and seeds, with
+   the local objects in place of the bus clients (they are the same interfaces): the in-process
+   rate, and bus / in-process as the ratio of what the bus costs.
+
+``--quick-run`` also times ``skillshot improve --quick`` end to end (target <= 3 min).
+Prints a markdown table. The machine is shared: rates are wall time of one run each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+TARGET_HZ = {"state": 200.0, "rgb": 15.0}
+QUICK_TARGET_S = 180.0
+TINY = {"rounds": 1, "demos": 2, "skill_demos": 2, "labelled_rollouts": 3, "eval_episodes": 1,
+        "policy_steps": 30, "skill_steps": 30, "value_steps": 30, "finetune_steps": 5, "batch_size": 32,
+        "threads": 1}
+
+
+def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, dict]:
+    """A tiny improve round on a launched stack: (the experiment's state, its config as a dict)."""
+    import dataclasses
+
+    from services.improve.cli import RUN_ID, STACK, _free_port, _stack_args
+    from services.improve.config import ImproveConfig
+    from services.improve.pipeline import Experiment
+    from shared.launcher import launch
+
+    cfg = ImproveConfig(task=task, out=str(root / mode), obs_mode=mode, rollouts=rollouts, **TINY)
+    stack, bus = launch(STACK, RUN_ID, port=_free_port(), extra_args=_stack_args(cfg), timeout=120,
+                        log_dir=cfg.root / "logs")
+    try:
+        state = Experiment(cfg, bus, say=lambda line: print(f"  [{mode}] {line}", flush=True)).run()
+    finally:
+        bus.close()
+        stack.stop()
+    return state, dataclasses.asdict(cfg) | {"consecutive_ok": cfg.consecutive_ok,
+                                            "seeds": cfg.seeds("collect", rollouts, 0)}
+
+
+def _in_process_rate(task: str, mode: str, state: dict, cfg: dict) -> float:
+    """The round's rollouts again, every component a local object: executed actions per second."""
+    import torch
+
+    from services.judge.backends.sim_truth import SimTruthJudge
+    from services.learning import SkillLibrary, load_checkpoint
+    from services.shooter.loop import ShootingLoop, ShootingParams
+    from services.sim.robot import SimRobot
+    from sim.env import Env
+
+    torch.set_num_threads(1)  # as the model servers run (services.serving.server, torch_threads=1)
+    phases = state["phases"]
+    policy = load_checkpoint(phases["policy0"]["path"], kind="policy")
+    skills = SkillLibrary(load_checkpoint(phases["skills"]["path"], kind="skill"))
+    critic = load_checkpoint(phases["value"]["path"], kind="value")
+    env = Env(task, cameras=() if mode == "state" else ("front", "wrist"))
+    robot = SimRobot("r0", env)
+    judge = SimTruthJudge(lambda robot_id: robot.state())
+    params = ShootingParams(consecutive_ok=cfg["consecutive_ok"], complete_check_every=2, audit=True)
+    loop = ShootingLoop(robot, policy, critic, skills, judge, params, lambda *event: None,
+                        env.task.instruction, [s.name for s in env.task.stages])
+    steps, started = 0, time.monotonic()
+    try:
+        for seed in cfg["seeds"]:
+            steps += loop.run(seed).steps
+    finally:
+        env.close()
+    return steps / (time.monotonic() - started)
+
+
+def _quick_run(task: str, root: Path) -> float:
+    started = time.monotonic()
+    out = subprocess.run([sys.executable, "-m", "shared.cli", "improve", "--quick", "--task", task,
+                          "--out", str(root / "quick")], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"skillshot improve --quick failed:\n{out.stderr[-2000:]}")
+    return time.monotonic() - started
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--task", default="drawer")
+    parser.add_argument("--modes", default="state,rgb", help="observation modes, comma-separated")
+    parser.add_argument("--rollouts", type=int, default=3, help="shooting rollouts per mode")
+    parser.add_argument("--quick-run", action="store_true", help="also time `skillshot improve --quick`")
+    args = parser.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench-improve-") as tmp:
+        for mode in [m for m in args.modes.split(",") if m]:
+            print(f"{mode}: tiny improve round on a stack of processes ...", flush=True)
+            state, cfg = _bus_round(args.task, mode, args.rollouts, Path(tmp))
+            collect = state["rounds"][0]["collect"]
+            steps = sum(r["steps"] for r in collect["rollouts"])
+            print(f"{mode}: the same rollouts in this process ...", flush=True)
+            local_hz = _in_process_rate(args.task, mode, state, cfg)
+            rows.append((mode, steps, collect["control_hz"], local_hz))
+        quick_s = _quick_run(args.task, Path(tmp)) if args.quick_run else None
+    print(f"\n## Shooting loop, lock-step, {args.task} ({args.rollouts} rollouts per mode)\n")
+    print("| observations | steps | bus (all services separate processes) | in-process | bus / in-process | target |")
+    print("|---|---|---|---|---|---|")
+    for mode, steps, bus_hz, local_hz in rows:
+        target = TARGET_HZ.get(mode, TARGET_HZ["rgb"])
+        mark = "ok" if bus_hz >= target else "MISSED"
+        print(f"| {mode} | {steps} | {bus_hz:.0f} Hz | {local_hz:.0f} Hz | {bus_hz / local_hz:.2f} "
+              f"| >= {target:.0f} Hz ({mark}) |")
+    if quick_s is not None:
+        mark = "ok" if quick_s <= QUICK_TARGET_S else "MISSED"
+        print(f"\n`skillshot improve --quick --task {args.task}`: {quick_s / 60:.1f} min "
+              f"(target <= {QUICK_TARGET_S / 60:.0f} min, {mark})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
