@@ -2,9 +2,14 @@
 
 Both transports carry the same typed messages through the same codec, so the comparison is
 transport only. Latency is measured in interleaved blocks (zenoh, websocket, in-process,
-repeat) so machine noise hits all three alike.
+repeat) so machine noise hits all three alike; so is the camera stream, in rounds of one
+window each. A stream window times the bus's work on frames rendered beforehand: encode,
+send, receive and decode every frame (both transports), as the policy-call loop times the
+call on a request built once. The zenoh sender is a lossless publisher for that row (it
+blocks, like the websocket, rather than encode frames it would drop); the latest-only row is
+how a camera consumer takes frames from a dropping publisher.
 
-    python bench/bus.py [--blocks 10] [--calls 300] [--stream-seconds 2]
+    python bench/bus.py [--blocks 10] [--calls 300] [--rounds 5] [--stream-seconds 1]
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ from shared.messages import (
 
 RUN_ID = "bench-bus"
 REPLY_ACTIONS = np.zeros((16, 7), np.float32)
+FRAME_POOL = 256  # distinct camera frames a stream cycles through
+END_STEP = 10**6  # the step of the frame that closes a zenoh stream window
 
 
 def make_request() -> PolicyRequest:
@@ -46,6 +53,12 @@ def make_frame(step: int) -> Observation:
                        cameras={"front": np.full((96, 96, 3), step % 255, np.uint8)})
 
 
+def rendered_frames() -> list[Observation]:
+    """The camera's frames, rendered before any window: a stream window times the bus's work
+    (encode, send, receive, decode), not the camera's, as the policy-call loop does."""
+    return [make_frame(step) for step in range(FRAME_POOL)]
+
+
 def policy_handler(request: PolicyRequest) -> ActionChunk:
     return ActionChunk(actions=REPLY_ACTIONS, source="policy", checkpoint="bench")
 
@@ -55,19 +68,33 @@ def policy_handler(request: PolicyRequest) -> ActionChunk:
 def serve_zenoh(port: int) -> None:
     bus = Bus(BusConfig(listen=(f"tcp/127.0.0.1:{port}",)), RUN_ID)
     bus.serve(bus.keys.policy("bench"), policy_handler, PolicyRequest, "policy")
-    frames = bus.publisher(bus.keys.obs("cam"), lossless=False, express=False)
+    # The camera stream drops frames under congestion (a sim's observations); the lossless one
+    # blocks instead (a sim's recorded frames: the recorder must get every one).
+    publishers = {"drop": bus.publisher(bus.keys.obs("cam"), lossless=False, express=False),
+                  "lossless": bus.publisher(bus.keys.obs("cam-lossless"), lossless=True, express=False)}
+    rendered = rendered_frames()
+    end = make_frame(END_STEP)
+    last_run = {"sent": 0, "seconds": 0.0}
 
     def stream(command: Command) -> Reply:
+        frames = publishers[command.args.get("publisher", "drop")]
+
         def run() -> None:
-            deadline = time.monotonic() + float(command.args["seconds"])
-            step = 0
+            started = time.monotonic()
+            deadline = started + float(command.args["seconds"])
+            sent = 0
             while time.monotonic() < deadline:
-                frames.put(make_frame(step))
-                step += 1
+                frames.put(rendered[sent % FRAME_POOL])
+                sent += 1
+            last_run.update(sent=sent, seconds=time.monotonic() - started)
+            for _ in range(3):  # best effort: repeat the closing frame
+                time.sleep(0.01)
+                frames.put(end)
         threading.Thread(target=run, daemon=True).start()
         return Reply(data={})
 
     bus.serve(bus.keys.service_op("bench", "0", "stream"), stream, Command, "bench")
+    bus.serve(bus.keys.service_op("bench", "0", "sent"), lambda _c: Reply(data=dict(last_run)), Command, "bench")
     print("ready", flush=True)
     threading.Event().wait()
 
@@ -75,15 +102,17 @@ def serve_zenoh(port: int) -> None:
 def serve_websocket(port: int) -> None:
     import websockets.asyncio.server as ws_server
 
+    rendered = rendered_frames()
+
     async def handle(ws) -> None:
         async for data in ws:
             message = decode(data)
             if isinstance(message, Command):
                 deadline = time.monotonic() + float(message.args["seconds"])
-                step = 0
+                sent = 0
                 while time.monotonic() < deadline:
-                    await ws.send(encode(make_frame(step)))
-                    step += 1
+                    await ws.send(encode(rendered[sent % FRAME_POOL]))
+                    sent += 1
                 await ws.send(encode(Reply(data={"done": True})))
             else:
                 await ws.send(encode(policy_handler(message)))
@@ -128,26 +157,44 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def zenoh_stream_fps(bus: Bus, seconds: float) -> float:
-    count = [0]
-    first_last = [0.0, 0.0]
+def zenoh_latest_window(bus: Bus, seconds: float) -> tuple[float, float, float]:
+    """One window of the camera stream taken latest-only, as a camera consumer takes it:
+    (frames/s decoded, frames/s published, share of the frames taken that came through shared memory).
 
-    def on_frame(_frame: Observation) -> None:
-        now = time.perf_counter()
-        if count[0] == 0:
-            first_last[0] = now
-        first_last[1] = now
-        count[0] += 1
+    The consumer decodes each frame it takes; the frames Zenoh's ring replaced before it came
+    back are never decoded. Its subscription lives for the window only, so it costs the other
+    windows nothing."""
+    sub = bus.subscribe(bus.keys.obs("cam"), Observation, mode="latest")
+    try:
+        time.sleep(0.3)
+        bus.client(bus.keys.service_op("bench", "0", "stream"), Reply, "bench").call(
+            Command(name="stream", args={"seconds": seconds}))
+        sub.recv(timeout=2.0)
+        t_first = t_last = time.perf_counter()
+        count = 1
+        while sub.recv(timeout=2.0).step != END_STEP:
+            t_last = time.perf_counter()
+            count += 1
+    finally:
+        sub.close()
+    run = bus.client(bus.keys.service_op("bench", "0", "sent"), Reply, "bench").call(Command(name="sent")).data
+    return (count - 1) / max(t_last - t_first, 1e-9), run["sent"] / max(run["seconds"], 1e-9), sub.shared_memory / (count + 1)
 
-    bus.on_message(bus.keys.obs("cam"), Observation, on_frame)
-    time.sleep(0.3)
-    bus.client(bus.keys.service_op("bench", "0", "stream"), Reply, "bench").call(
-        Command(name="stream", args={"seconds": seconds}))
-    time.sleep(seconds + 0.5)
-    return (count[0] - 1) / max(first_last[1] - first_last[0], 1e-9)
+
+def zenoh_every_frame_window(config: BusConfig, seconds: float) -> float:
+    """One window with a callback subscriber that decodes every frame on Zenoh's thread (frames/s)."""
+    stamps: list[float] = []
+    with Bus(config, RUN_ID) as bus:
+        bus.on_message(bus.keys.obs("cam-lossless"), Observation, lambda _frame: stamps.append(time.perf_counter()))
+        time.sleep(0.3)
+        bus.client(bus.keys.service_op("bench", "0", "stream"), Reply, "bench").call(
+            Command(name="stream", args={"seconds": seconds, "publisher": "lossless"}))
+        time.sleep(seconds + 0.3)
+    return (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9) if len(stamps) > 1 else 0.0
 
 
-def websocket_stream_fps(ws, seconds: float) -> float:
+def websocket_window(ws, seconds: float) -> float:
+    """One window of the camera stream over the websocket: every frame is decoded (frames/s)."""
     ws.send(encode(Command(name="stream", args={"seconds": seconds})))
     count, first, last = 0, 0.0, 0.0
     while True:
@@ -161,14 +208,31 @@ def websocket_stream_fps(ws, seconds: float) -> float:
     return (count - 1) / max(last - first, 1e-9)
 
 
-def run(blocks: int, calls: int, stream_seconds: float) -> None:
+def stream_rounds(bus: Bus, config: BusConfig, ws, rounds: int, seconds: float) -> dict[str, list[float]]:
+    """Interleaved windows (zenoh latest-only, zenoh every frame, websocket) so noise hits all alike."""
+    zenoh_latest_window(bus, 0.3)  # warm-up: Zenoh sets up its shared-memory pool lazily
+    out: dict[str, list[float]] = {"latest": [], "published": [], "shared_memory": [], "every": [], "websocket": []}
+    for r in range(rounds):
+        taken, published, shared_memory = zenoh_latest_window(bus, seconds)
+        out["latest"].append(taken)
+        out["published"].append(published)
+        out["shared_memory"].append(shared_memory)
+        out["every"].append(zenoh_every_frame_window(config, seconds))
+        out["websocket"].append(websocket_window(ws, seconds))
+        print(f"\rstream round {r + 1}/{rounds}", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    return out
+
+
+def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
     from websockets.sync.client import connect
 
     zport, wport = free_port(), free_port()
     servers = [start_server("zenoh", zport), start_server("websocket", wport)]
     try:
         request = make_request()
-        with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{zport}",), listen=("tcp/127.0.0.1:0",)), RUN_ID) as bus, \
+        config = BusConfig(connect=(f"tcp/127.0.0.1:{zport}",), listen=("tcp/127.0.0.1:0",))
+        with Bus(config, RUN_ID) as bus, \
                 connect(f"ws://127.0.0.1:{wport}", compression=None, max_size=None) as ws:
             query = bus.client(bus.keys.policy("bench"), ActionChunk, "policy", timeout=5.0)
             stream = bus.client(bus.keys.policy("bench"), ActionChunk, "policy", timeout=5.0, transport="stream")
@@ -189,8 +253,7 @@ def run(blocks: int, calls: int, stream_seconds: float) -> None:
                     samples[name] += timed_calls(call, calls)
                 print(f"\rlatency block {block + 1}/{blocks}", end="", file=sys.stderr, flush=True)
             print(file=sys.stderr)
-            zfps = zenoh_stream_fps(bus, stream_seconds)
-            wfps = websocket_stream_fps(ws, stream_seconds)
+            stream = stream_rounds(bus, config, ws, rounds, stream_seconds)
     finally:
         for proc in servers:
             proc.kill()
@@ -206,11 +269,22 @@ def run(blocks: int, calls: int, stream_seconds: float) -> None:
         p50, p99 = percentiles(lat)
         print(f"| {name} | {p50:.3f} | {p99:.3f} | {p50 / ws_p50:.2f} |")
     z50, z99 = percentiles(samples["zenoh stream (pub/sub + correlation id, express)"])
-    print("\n## Camera stream: 96x96x3 uint8 Observation messages, sender -> receiver process\n")
+    ratios = [z / w for z, w in zip(stream["every"], stream["websocket"], strict=True)]
+    ratio = float(np.median(ratios))
+    print(f"\n## Camera stream: 96x96x3 uint8 Observation messages, sender -> receiver process, "
+          f"{rounds} interleaved rounds x {stream_seconds:g} s (median [min-max] frames/s decoded)\n")
     print("| transport | frames/s | ratio to websocket |")
     print("|---|---:|---:|")
-    print(f"| zenoh | {zfps:,.0f} | {zfps / wfps:.2f} |")
-    print(f"| websocket | {wfps:,.0f} | 1.00 |")
+    for name, key in (("zenoh, every frame (lossless publisher, callback decodes each)", "every"),
+                      ("websocket (every frame)", "websocket"),
+                      ("zenoh, latest-only (drop publisher, ring of 1, decode on take)", "latest")):
+        fps = stream[key]
+        per_round = [f / w for f, w in zip(fps, stream["websocket"], strict=True)]
+        print(f"| {name} | {np.median(fps):,.0f} [{min(fps):,.0f}-{max(fps):,.0f}] | "
+              f"{np.median(per_round):.2f} [{min(per_round):.2f}-{max(per_round):.2f}] |")
+    print(f"\nlatest-only: the sender published {np.median(stream['published']):,.0f} frames/s meanwhile; the "
+          "consumer decodes only the newest when it comes back for one (a camera consumer's mode, not a "
+          f"throughput mode); {np.median(stream['shared_memory']):.0%} of the frames it took came through shared memory")
     print("\n## Targets\n")
     print("| target | measured | met |")
     print("|---|---:|:-:|")
@@ -218,7 +292,7 @@ def run(blocks: int, calls: int, stream_seconds: float) -> None:
         ("zenoh stream p50 <= 0.35 ms", f"{z50:.3f} ms", z50 <= 0.35),
         ("zenoh stream p99 <= 1.5 ms", f"{z99:.3f} ms", z99 <= 1.5),
         ("zenoh stream p50 / websocket p50 <= 1.0", f"{z50 / ws_p50:.2f}", z50 <= ws_p50),
-        ("stream zenoh / websocket >= 2", f"{zfps / wfps:.2f}", zfps >= 2 * wfps),
+        ("stream zenoh / websocket >= 2 (median round)", f"{ratio:.2f}", ratio >= 2),
     ):
         print(f"| {name} | {value} | {'yes' if ok else 'NO'} |")
 
@@ -229,14 +303,15 @@ def main() -> None:
     parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--blocks", type=int, default=10)
     parser.add_argument("--calls", type=int, default=300)
-    parser.add_argument("--stream-seconds", type=float, default=2.0)
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved camera-stream rounds")
+    parser.add_argument("--stream-seconds", type=float, default=1.0, help="length of one stream window")
     args = parser.parse_args()
     if args.serve == "zenoh":
         serve_zenoh(args.port)
     elif args.serve == "websocket":
         serve_websocket(args.port)
     else:
-        run(args.blocks, args.calls, args.stream_seconds)
+        run(args.blocks, args.calls, args.rounds, args.stream_seconds)
 
 
 if __name__ == "__main__":

@@ -13,8 +13,10 @@ children with ``subprocess`` or the ``spawn`` multiprocessing context.
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any, TypeVar
@@ -23,7 +25,7 @@ import zenoh
 
 from shared.bus.config import BusConfig
 from shared.bus.rpc import TRANSPORTS, Client, serve_rpc
-from shared.errors import StreamOverflow, WireError
+from shared.errors import BusError, StreamOverflow, WireError
 from shared.keys import Keys
 from shared.messages import Message, decode, encode
 
@@ -33,6 +35,8 @@ M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
 
 DEFAULT_TIMEOUT_S = 5.0
+LATEST_SPIN_S = 0.0002  # a latest-only recv with a timeout polls yielding the CPU this long,
+LATEST_POLL_S = 0.0005  # then sleeps this long between polls
 
 
 def _zenoh_config(config: BusConfig) -> zenoh.Config:
@@ -46,9 +50,12 @@ class Subscription:
     """Messages of one type from one key.
 
     ``mode="latest"`` keeps only the newest sample (camera streams: a slow consumer sees
-    fresh frames, never a backlog). ``mode="queue"`` keeps every sample in a bounded queue; if
-    it fills, the next :meth:`recv` raises :class:`StreamOverflow` (samples were lost and the
-    consumer must know). Malformed samples are logged and counted, never delivered.
+    fresh frames, never a backlog). The sample waits, undecoded, in a Zenoh ring channel of
+    one: Zenoh's receive thread never takes the GIL for a frame, a frame replaced before it is
+    taken is never decoded, and :meth:`recv` decodes only the one it returns.
+    ``mode="queue"`` keeps every sample in a bounded queue; if it fills, the next :meth:`recv`
+    raises :class:`StreamOverflow` (samples were lost and the consumer must know).
+    Malformed samples are logged and counted (in latest mode: those taken), never delivered.
     """
 
     def __init__(self, key: str, message_type: type[M], mode: str, capacity: int):
@@ -57,41 +64,93 @@ class Subscription:
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         self.key, self.message_type, self.mode, self.capacity = key, message_type, mode, capacity
-        self._queue: queue.Queue = queue.Queue(maxsize=1 if mode == "latest" else capacity)
+        self._queue: queue.Queue = queue.Queue(maxsize=capacity)
         self._overflowed = False
         self.malformed = 0
+        self.shared_memory = 0  # latest mode: samples taken that arrived through Zenoh shared memory
         self._subscriber: Any = None
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
+    def _declare(self, session: zenoh.Session) -> None:
+        handler = zenoh.handlers.RingChannel(1) if self.mode == "latest" else self._on_sample
+        self._subscriber = session.declare_subscriber(self.key, handler)
+
+    def _decode(self, sample: zenoh.Sample) -> M | None:
         try:
-            message = decode(sample.payload.to_bytes(), self.message_type)
+            return decode(sample.payload.to_bytes(), self.message_type)
         except WireError as exc:
             self.malformed += 1
             log.warning("dropping malformed sample on %s: %s", sample.key_expr, exc)
-            return
-        if self.mode == "latest":
-            try:
-                self._queue.get_nowait()
-            except queue.Empty:
-                pass
-            self._queue.put_nowait(message)
+            return None
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        message = self._decode(sample)
+        if message is None:
             return
         try:
             self._queue.put_nowait(message)
         except queue.Full:
             self._overflowed = True
 
+    def _take(self) -> M | None:
+        """Latest mode: decode the waiting sample, if any."""
+        while True:
+            sample = self._ring().try_recv()
+            if sample is None:
+                return None
+            message = self._decode_taken(sample)
+            if message is not None:
+                return message
+
+    def _decode_taken(self, sample: zenoh.Sample) -> M | None:
+        if sample.payload.as_shm() is not None:
+            self.shared_memory += 1
+        return self._decode(sample)
+
+    def _ring(self) -> Any:
+        if self._subscriber is None:
+            raise BusError(f"the subscription to {self.key!r} is closed")
+        return self._subscriber
+
     def recv(self, timeout: float | None = None) -> M:
         """The next message; raises TimeoutError after ``timeout`` s, StreamOverflow on loss."""
-        if self._overflowed:
-            raise StreamOverflow(self.key, self.capacity)
-        try:
-            return self._queue.get(timeout=timeout)
-        except queue.Empty:
-            raise TimeoutError(f"no message on {self.key!r} within {timeout} s") from None
+        if self.mode == "queue":
+            if self._overflowed:
+                raise StreamOverflow(self.key, self.capacity)
+            try:
+                return self._queue.get(timeout=timeout)
+            except queue.Empty:
+                raise TimeoutError(f"no message on {self.key!r} within {timeout} s") from None
+        message = self._take()
+        if message is not None:
+            return message
+        if timeout is None:  # block in Zenoh's channel (GIL released) until a sample or close
+            while message is None:
+                try:
+                    sample = self._ring().recv()
+                except zenoh.ZError:
+                    raise BusError(f"the subscription to {self.key!r} was closed") from None
+                message = self._decode_taken(sample)
+            return message
+        # Zenoh's channel has no timed wait: poll it, yielding the CPU at first (a stream's next
+        # frame is usually that close), then sleeping between polls.
+        started = time.monotonic()
+        deadline = started + timeout
+        while True:
+            message = self._take()
+            if message is not None:
+                return message
+            now = time.monotonic()
+            if now >= deadline:
+                raise TimeoutError(f"no message on {self.key!r} within {timeout} s")
+            if now - started < LATEST_SPIN_S:
+                os.sched_yield()
+            else:
+                time.sleep(min(LATEST_POLL_S, deadline - now))
 
     def poll(self) -> M | None:
         """The next message if one is waiting, else None."""
+        if self.mode == "latest":
+            return self._take()
         if self._overflowed:
             raise StreamOverflow(self.key, self.capacity)
         try:
@@ -220,7 +279,7 @@ class Bus:
 
     def subscribe(self, key: str, message_type: type[M], mode: str = "latest", capacity: int = 1024) -> Subscription:
         subscription = Subscription(key, message_type, mode, capacity)
-        subscription._subscriber = self._session.declare_subscriber(key, subscription._on_sample)
+        subscription._declare(self._session)
         self._closables.append(subscription)
         return subscription
 

@@ -53,8 +53,9 @@ def main() -> None:
         target = frames if command.args.get("stream") == "cam" else stream
         if command.args.get("garbage"):
             target._publisher.put(b"\x00garbage")
+        cameras = {"front": np.zeros((96, 96, 3), np.uint8)} if command.args.get("camera") else {}
         for i in range(n):
-            target.put(Observation(robot_id="r0", step=i, time=i * 0.1,
+            target.put(Observation(robot_id="r0", step=i, time=i * 0.1, cameras=cameras,
                                    state={"proprio": np.full(3, i, np.float32)}))
         return Reply(data={"sent": n})
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shared.bus import Bus, BusConfig
-from shared.errors import RemoteError, RequestTimeout, ServiceUnavailable, StreamOverflow
+from shared.errors import BusError, RemoteError, RequestTimeout, ServiceUnavailable, StreamOverflow
 from shared.messages import (
     ActionChunk,
     CheckpointAnnouncement,
@@ -124,14 +124,38 @@ def test_latest_only_stream_keeps_the_newest_and_drops_garbage(bus):
     sub = bus.subscribe(bus.keys.obs("cam"), Observation, mode="latest")
     time.sleep(0.3)
     control = bus.client(bus.keys.service_op("peer", "0", "publish"), Reply, "peer", timeout=5.0)
-    control.call(Command(name="publish", args={"n": 30, "stream": "cam", "garbage": True}))
+    control.call(Command(name="publish", args={"n": 0, "stream": "cam", "garbage": True}))
+    with pytest.raises(TimeoutError):
+        sub.recv(timeout=0.5)  # the garbage sample is taken, counted, and never delivered
+    assert sub.malformed == 1
+    control.call(Command(name="publish", args={"n": 30, "stream": "cam"}))
     deadline = time.monotonic() + 3.0
     latest = None
     while time.monotonic() < deadline and (latest is None or latest.step != 29):
         latest = sub.recv(timeout=1.0)
     assert latest.step == 29
-    assert sub.malformed == 1
     assert sub.poll() is None
+
+
+def test_latest_only_camera_frames_come_through_shared_memory(bus):
+    sub = bus.subscribe(bus.keys.obs("cam"), Observation, mode="latest")
+    time.sleep(0.3)
+    control = bus.client(bus.keys.service_op("peer", "0", "publish"), Reply, "peer", timeout=5.0)
+    deadline = time.monotonic() + 5.0
+    while sub.shared_memory == 0 and time.monotonic() < deadline:
+        # Zenoh sets up its shared-memory pool lazily: a session's first frames may go over TCP.
+        control.call(Command(name="publish", args={"n": 5, "stream": "cam", "camera": True}))
+        frame = sub.recv(timeout=2.0)
+        assert frame.cameras["front"].shape == (96, 96, 3)
+    assert sub.shared_memory >= 1  # same host: the 27 kB frames travel through shared memory
+
+
+def test_a_closed_latest_subscription_says_so():
+    with Bus(BusConfig(), "closed-sub") as bus:
+        sub = bus.subscribe(bus.keys.obs("cam"), Observation, mode="latest")
+        sub.close()
+        with pytest.raises(BusError, match="closed"):
+            sub.recv()
 
 
 def test_late_joiner_gets_the_latched_checkpoint(bus):
