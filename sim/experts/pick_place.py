@@ -10,8 +10,9 @@ import numpy as np
 
 from sim import geometry
 from sim.experts.base import Expert, Style
+from sim.physics import FIRST_TASK_GROUP
 from sim.spec import MAX_WIDTH
-from sim.tasks.base import Stage, Task
+from sim.tasks.base import MIN_GRASP_HEIGHT, Stage, Task
 
 HOVER_CLEARANCE = 0.07  # m above the object's top before the final descent
 CLOSE_SETTLE_STEPS = 3  # control steps the fingers get to close before the grasp is judged
@@ -21,10 +22,33 @@ OPEN_MARGIN = 0.025  # m the fingers open beyond the object's size before descen
 RELEASE_GAP = 0.004  # m between the object's bottom and the support's top when it is let go
 RELEASE_STEPS = 3
 RETREAT_HEIGHT = 0.06
+# a descent or a close blocked by another object (a pad on a bowl's rim): slide the target clear first
+BLOCKED_STEPS = 6  # control steps the command may sit at the grasp point with the gripper held above it
+BLOCKED_HEIGHT = 0.006  # m above the grasp point that counts as held up
+SLIDE_WIDTH = 0.015  # m between the pads pressing on the object (not closed: that would be a missed grasp)
+SLIDE_PRESS = 0.004  # m the pad tips press into the object's top while dragging it
+SLIDE_DISTANCE = 0.05  # m the pressed pads travel away from the obstacle
+SLIDE_HOVER = 0.03  # m above the object's top the pads travel to the press point
+WEDGED_RELEASE_STEPS = 6  # extra steps, fully open, for an object still between the pads after release
 
 
 class PickExpert(Expert):
-    """Phases: clear (open, rise) -> approach (hover over object) -> descend -> close -> lift."""
+    """Phases: clear (open, rise) -> approach (hover over object) -> descend -> close -> lift.
+
+    A pad held up by another object on the way down, or jammed against one while closing, means the
+    target lies too close to it: slide_lift (rise, fingers nearly shut) -> slide_press (pad tips
+    pressed on the target's top) -> slide (drag it away from the obstacle) -> clear, and try again.
+    A descent held up by anything else just starts over.
+    """
+
+    SLIDE_PHASES = ("slide_lift", "slide_press", "slide")
+
+    def __init__(self, task: Task, stage: Stage, rng: np.random.Generator, style: Style | None = None) -> None:
+        super().__init__(task, stage, rng, style)
+        self._blocked_steps = 0
+        self._slide_dir = np.zeros(2)
+        self._slide_from = np.zeros(2)
+        self._press_z = 0.0
 
     def plan(self) -> None:
         task, p = self.task, self.task.physics
@@ -33,8 +57,10 @@ class PickExpert(Expert):
         obj = task.object_position(target)
         ee = p.ee_pos()
         grasped = p.is_grasped(group)
-        if grasped and self.phase not in ("close", "lift"):
+        if grasped and self.phase not in ("close", "lift", *self.SLIDE_PHASES):
             self.set_phase("lift")
+        if self.phase in self.SLIDE_PHASES:
+            self._slide(obj)
         if self.phase in ("", "clear"):
             self._clear(obj, ee)
         if self.phase == "approach":
@@ -51,15 +77,21 @@ class PickExpert(Expert):
             goal += self.noise("grasp", self.style.fine_noise)
             self.set_goal(goal, task.grasp_yaw(target, self.cmd_yaw), slow=True)
             # the object may be nudged on the way down: drifting too far means re-approach
+            held_up = self.at_goal(track=False) and ee[2] - goal[2] >= BLOCKED_HEIGHT
+            self._blocked_steps = self._blocked_steps + 1 if held_up else 0
             if np.linalg.norm(obj[:2] - ee[:2]) > 0.02:
                 self.set_phase("clear")
             elif self.at_goal(track=False) and abs(ee[2] - goal[2]) < 0.006:
                 self.set_phase("close")
+            elif self._blocked_steps > BLOCKED_STEPS:
+                self._start_slide_or_clear(obj)
         if self.phase == "close":
             self.set_goal(self.cmd_pos, width=0.0)
             if self.phase_steps >= CLOSE_SETTLE_STEPS:
                 if grasped:
                     self.set_phase("lift")
+                elif self._obstacle_side() is not None and self.phase_steps > CLOSE_SETTLE_STEPS + 2:
+                    self._start_slide_or_clear(obj)
                 elif p.width() < MISSED_WIDTH or self.phase_steps > CLOSE_SETTLE_STEPS + 4:
                     self.set_phase("clear")
         if self.phase == "lift":
@@ -80,6 +112,61 @@ class PickExpert(Expert):
         opened = self.task.physics.width() > min(width, MAX_WIDTH) - 0.01
         if opened and self.at_goal(track=False):
             self.set_phase("approach")
+
+    def _obstacle_side(self) -> np.ndarray | None:
+        """Horizontal unit vector from the one pad touching another object toward the other pad, or None."""
+        task, p = self.task, self.task.physics
+        target = task.group[self.stage.target]
+        left = right = False
+        for group in task.group.values():
+            if group >= FIRST_TASK_GROUP and group != target:
+                on_left, on_right = p.pad_contacts(group)
+                left, right = left or on_left, right or on_right
+        if left == right:
+            return None
+        jaw = geometry.quat_to_mat(p.ee_quat())[:2, 0]  # the left pad sits on the gripper's +x side
+        norm = float(np.linalg.norm(jaw))
+        if norm < 1e-6:
+            return None
+        return (-jaw if left else jaw) / norm
+
+    def _start_slide_or_clear(self, obj: np.ndarray) -> None:
+        side = self._obstacle_side()
+        self._blocked_steps = 0
+        if side is None:
+            self.set_phase("clear")
+            return
+        self._slide_dir = side
+        self.set_phase("slide_lift")
+
+    def _slide(self, obj: np.ndarray) -> None:
+        """Press the nearly closed pads on the target's top and drag it ``SLIDE_DISTANCE`` from the obstacle."""
+        task, p = self.task, self.task.physics
+        top = float(obj[2]) + task.object_half_height(self.stage.target)
+        if self.phase == "slide_lift":  # straight up, still open, so nothing is caught between the pads
+            hover_z = top + MIN_GRASP_HEIGHT + SLIDE_HOVER
+            self.set_goal(np.array([self.cmd_pos[0], self.cmd_pos[1], max(self.cmd_pos[2], hover_z)]))
+            if self.at_goal(track=False):
+                self._press_z = top + MIN_GRASP_HEIGHT - SLIDE_PRESS
+                self.set_phase("slide_press")
+        if self.phase == "slide_press":
+            touching = any(p.pad_contacts(task.group[self.stage.target]))
+            if not touching:  # measured on the untouched object: pressing squashes a soft one
+                self._press_z = top + MIN_GRASP_HEIGHT - SLIDE_PRESS
+            press = np.array([obj[0], obj[1], self._press_z]) if not touching else self.cmd_pos.copy()
+            if np.linalg.norm(press[:2] - self.cmd_pos[:2]) > 0.005:
+                press[2] = max(self.cmd_pos[2], self._press_z + SLIDE_HOVER)  # over the press point first, then down
+            elif touching:
+                press[2] = self._press_z
+            self.set_goal(press, width=SLIDE_WIDTH, slow=True)
+            if (touching or self.phase_steps > 30) and self.at_goal(track=False):
+                self._slide_from = self.cmd_pos[:2].copy()
+                self.set_phase("slide")
+        if self.phase == "slide":
+            goal = np.array([*(self._slide_from + self._slide_dir * SLIDE_DISTANCE), self.cmd_pos[2]])
+            self.set_goal(goal, width=SLIDE_WIDTH, slow=True)
+            if self.at_goal(track=False):
+                self.set_phase("clear")
 
     def done(self) -> bool:
         return self.task.picked(self.stage.target)
@@ -133,13 +220,16 @@ class PlaceExpert(Expert):
             if landed or obj[2] <= release_z + 0.002 or (self.at_goal(track=False) and self.phase_steps > 40):
                 self.set_phase("release")
         if self.phase == "release":
-            self.set_goal(self.cmd_pos, width=min(MAX_WIDTH, task.grasp_width(target) + OPEN_MARGIN))
-            if self.phase_steps >= RELEASE_STEPS:
+            width = min(MAX_WIDTH, task.grasp_width(target) + OPEN_MARGIN)
+            wedged = grasped and self.phase_steps > RELEASE_STEPS  # turned in the hand: wider than it looks
+            self.set_goal(self.cmd_pos, width=MAX_WIDTH if wedged else width)
+            if self.phase_steps >= RELEASE_STEPS and (not grasped or self.phase_steps > RELEASE_STEPS + WEDGED_RELEASE_STEPS):
                 self.set_phase("retreat")
         if self.phase == "retreat":
             up = np.array([self.cmd_pos[0], self.cmd_pos[1], obj[2] + task.object_half_height(target)
                            + RETREAT_HEIGHT])
-            self.set_goal(np.maximum(up, self.cmd_pos), width=min(MAX_WIDTH, task.grasp_width(target) + OPEN_MARGIN))
+            width = max(self.goal_width, min(MAX_WIDTH, task.grasp_width(target) + OPEN_MARGIN))  # no narrower than released
+            self.set_goal(np.maximum(up, self.cmd_pos), width=width)
 
     def _released_long_ago(self) -> bool:
         return self.phase == "retreat" and self.phase_steps > 3

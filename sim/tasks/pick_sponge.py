@@ -25,7 +25,12 @@ from sim.tasks.base import LIFT_CLEARANCE, MIN_GRASP_HEIGHT, Stage, Task
 SPONGE_SIZE = (0.08, 0.05, 0.03)  # full extents x (long), y (short, between the jaws), z, metres
 SPONGE_COUNT = (4, 3, 3)  # collision vertices per side
 SPONGE_MASS = 0.03
-SPONGE_FRICTION = "1.0 0.02 0.0005"
+# Against the table, the bowl and the tray the sponge's friction rules (its priority outranks theirs);
+# against the pads (same priority) the larger friction, the pads' 1.0, and (solmix ~ 0) the pads'
+# stiff solref/solimp. So rubber pads pressed on its top can drag it across the table.
+SPONGE_FRICTION = "0.5 0.02 0.0005"  # foam on wood, glaze, plastic
+SPONGE_PRIORITY = 1
+SPONGE_SOLMIX = 1e-4
 SPONGE_STRAIN_SOLREF = "0.006 1"  # softness of the shape-keeping constraint: squeezed, 5 cm -> ~4 cm
 SPONGE_STRAIN_SOLIMP = "0.9 0.95 0.001"
 SPONGE_RGBA = "0.95 0.82 0.2 1"
@@ -48,7 +53,8 @@ def sponge_xml(name: str = "sponge", pos: tuple[float, float, float] = (0.0, 0.0
     <flexcomp name="{name}" type="grid" count="{cx} {cy} {cz}" spacing="{spacing}" pos="{pos[0]} {pos[1]} {pos[2] + sz / 2}"
               radius="0.001" rgba="{SPONGE_RGBA}" dim="3" mass="{SPONGE_MASS}" dof="trilinear">
       <edge equality="strain" solref="{SPONGE_STRAIN_SOLREF}" solimp="{SPONGE_STRAIN_SOLIMP}"/>
-      <contact condim="4" friction="{SPONGE_FRICTION}" selfcollide="none"/>
+      <contact condim="4" friction="{SPONGE_FRICTION}" priority="{SPONGE_PRIORITY}" solmix="{SPONGE_SOLMIX}"
+               selfcollide="none"/>
     </flexcomp>"""
 
 
