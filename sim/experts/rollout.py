@@ -7,11 +7,12 @@ without knowing how the expert works.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
 
+from sim.env import Env
 from sim.experts.compose import TaskExpert, make_stage_expert
 from sim.experts.perturb import make_stage_start
 
@@ -67,3 +68,20 @@ def run_skill_demo(
     out["task_success"] = out["success"]
     out["success"] = bool(env.monitor.predicates[stage_index])
     return out
+
+
+def expert_failures(task, seeds: Iterable[int], stage: int | None = None) -> list[int]:
+    """Seeds where the expert fails: the full-task demo (``stage`` None) or that stage's skill demo
+    from a perturbed start. ``task`` is a registry name or a ``Task``; rendering is off."""
+    env = Env(task, cameras=())
+    try:
+        return [seed for seed in seeds
+                if not (run_task_demo(env, seed) if stage is None else run_skill_demo(env, stage, seed))["success"]]
+    finally:
+        env.close()
+
+
+def expert_success_rate(task, seeds: Iterable[int], stage: int | None = None) -> float:
+    """Fraction of ``seeds`` where the expert succeeds (see ``expert_failures``)."""
+    seeds = list(seeds)
+    return 1.0 - len(expert_failures(task, seeds, stage)) / len(seeds)

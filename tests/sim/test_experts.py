@@ -10,7 +10,7 @@ import pytest
 
 from sim.env import Env
 from sim.experts.perturb import FAULTS
-from sim.experts.rollout import run_skill_demo, run_task_demo
+from sim.experts.rollout import expert_success_rate, run_skill_demo, run_task_demo
 from sim.registry import TASKS
 
 FAST_TASK_SEEDS = 10
@@ -20,24 +20,14 @@ TARGET_RATE = 0.95
 STAGES = [(task, i) for task, cls in sorted(TASKS.items()) for i in range(len(cls.stages))]
 
 
-def _task_success_rate(task: str, seeds: range) -> float:
-    env = Env(task, cameras=())
-    return sum(run_task_demo(env, seed)["success"] for seed in seeds) / len(seeds)
-
-
-def _skill_success_rate(task: str, stage: int, seeds: range) -> float:
-    env = Env(task, cameras=())
-    return sum(run_skill_demo(env, stage, seed)["success"] for seed in seeds) / len(seeds)
-
-
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_full_task_expert_succeeds(task):
-    assert _task_success_rate(task, range(FAST_TASK_SEEDS)) >= 0.9
+    assert expert_success_rate(task, range(FAST_TASK_SEEDS)) >= 0.9
 
 
 @pytest.mark.parametrize(("task", "stage"), STAGES)
 def test_stage_expert_recovers_from_perturbed_starts(task, stage):
-    assert _skill_success_rate(task, stage, range(1000, 1000 + FAST_SKILL_SEEDS)) >= 0.75
+    assert expert_success_rate(task, range(1000, 1000 + FAST_SKILL_SEEDS), stage) >= 0.75
 
 
 @pytest.mark.parametrize("fault", FAULTS)
@@ -56,7 +46,7 @@ def test_task_demo_is_reproducible():
 @pytest.mark.slow
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_full_task_expert_95_percent(task):
-    rate = _task_success_rate(task, range(SLOW_SEEDS))
+    rate = expert_success_rate(task, range(SLOW_SEEDS))
     print(f"{task}: full-task expert success {rate:.2f} (N={SLOW_SEEDS})")
     assert rate >= TARGET_RATE
 
@@ -64,7 +54,7 @@ def test_full_task_expert_95_percent(task):
 @pytest.mark.slow
 @pytest.mark.parametrize(("task", "stage"), STAGES)
 def test_stage_expert_95_percent_from_perturbed_starts(task, stage):
-    rate = _skill_success_rate(task, stage, range(SLOW_SEEDS))
+    rate = expert_success_rate(task, range(SLOW_SEEDS), stage)
     print(f"{task} stage {stage}: skill success {rate:.2f} (N={SLOW_SEEDS})")
     assert rate >= TARGET_RATE
 
