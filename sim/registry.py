@@ -5,9 +5,11 @@ from __future__ import annotations
 from sim.tasks.base import Task
 from sim.tasks.drawer import Drawer
 from sim.tasks.pick_sponge import PickSponge
+from sim.tasks.sponge_wiping import SpongeWiping
 from sim.tasks.stack3 import Stack3
 
-TASKS: dict[str, type[Task]] = {"stack3": Stack3, "drawer": Drawer, "pick_sponge": PickSponge}
+TASKS: dict[str, type[Task]] = {"stack3": Stack3, "drawer": Drawer, "pick_sponge": PickSponge,
+                                "sponge_wiping": SpongeWiping}
 
 
 def make_task(name: str) -> Task:

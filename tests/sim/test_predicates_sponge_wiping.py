@@ -1,8 +1,5 @@
-"""Sponge Wiping on hand-built states: markers wiped by pressing the sponge in the bowl, sponge stored.
-
-The task is not registered yet (its place primitive recovers from 89 % of perturbed starts, short of
-the 95 % bar), so these tests build it directly.
-"""
+"""Sponge Wiping on hand-built states: markers wiped by pressing the sponge in the bowl, sponge stored;
+and the pick expert sliding a sponge clear of the bowl it lies against."""
 
 from __future__ import annotations
 
@@ -10,16 +7,17 @@ import numpy as np
 import pytest
 
 from sim.env import Env
+from sim.experts.compose import make_stage_expert
 from sim.experts.rollout import run_skill_demo, run_task_demo
 from sim.geometry import yaw_quat
-from sim.tasks.sponge_wiping import WIPE_FRACTION, SpongeWiping
+from sim.tasks.sponge_wiping import WIPE_FRACTION
 
 AWAY = np.array([0.0, -0.3, 0.3])
 
 
 @pytest.fixture(scope="module")
 def env():
-    return Env(SpongeWiping(), cameras=())
+    return Env("sponge_wiping", cameras=())
 
 
 def _park(env, steps=3):
@@ -91,3 +89,23 @@ def test_sponge_on_the_table_is_not_in_the_tray(env):
 def test_experts_wipe_and_store(env):
     assert run_task_demo(env, 0)["success"]
     assert run_skill_demo(env, 1, seed=3)["success"]  # the wipe primitive from a perturbed start
+
+
+@pytest.mark.parametrize("gap", [0.112, 0.125])
+def test_pick_slides_a_sponge_lying_against_the_bowl_clear_then_picks_it(env, gap):
+    """Long side to the bowl: the pad on the bowl side lands on the rim, so the sponge is dragged off first."""
+    env.reset(seed=0)
+    bowl = env.task.bowl_center()
+    _sponge_at(env, bowl[:2] - np.array([0.0, gap]), yaw=0.0)  # short axis, the jaws' axis, toward the bowl
+    _park(env, 3)
+    start = env.task.sponge.center().copy()
+    expert = make_stage_expert(env.task, 0, np.random.default_rng(0))
+    phases = set()
+    for _ in range(150):
+        if expert.done():
+            break
+        env.step(expert.act())
+        phases.add(expert.phase)
+    assert "slide" in phases and expert.done()
+    assert env.privileged_state()["failure_events"] == []  # pressing on it is no missed grasp
+    assert np.linalg.norm(start[:2] - bowl[:2]) < 0.13
