@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from sim.tasks.base import Task
+from sim.tasks.coffee import Coffee
 from sim.tasks.drawer import Drawer
 from sim.tasks.pick_sponge import PickSponge
 from sim.tasks.sponge_wiping import SpongeWiping
 from sim.tasks.stack3 import Stack3
 
-TASKS: dict[str, type[Task]] = {"stack3": Stack3, "drawer": Drawer, "pick_sponge": PickSponge,
+TASKS: dict[str, type[Task]] = {"stack3": Stack3, "drawer": Drawer, "pick_sponge": PickSponge, "coffee": Coffee,
                                 "sponge_wiping": SpongeWiping}
 
 

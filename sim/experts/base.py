@@ -120,9 +120,12 @@ class Expert(ABC):
             self.plan()
             self.phase_steps += 1
             self._advance()
-        rotvec = np.array([0.0, 0.0, geometry.wrap_angle(self.cmd_yaw)])
-        action = np.concatenate([self.cmd_pos, rotvec, [self.cmd_width]])
+        action = np.concatenate([self.cmd_pos, self.command_rotvec(), [self.cmd_width]])
         return np.clip(action, ACTION_LOW, ACTION_HIGH).astype(np.float32)
+
+    def command_rotvec(self) -> np.ndarray:
+        """Orientation of the commanded pose: top-down at ``cmd_yaw`` (experts that tilt override this)."""
+        return np.array([0.0, 0.0, geometry.wrap_angle(self.cmd_yaw)])
 
     def _advance(self) -> None:
         delta = self.goal_pos - self.cmd_pos

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from sim.experts.base import Expert, Style
+from sim.experts.coffee import InsertStickExpert
 from sim.experts.drawer import CloseDrawerExpert, OpenDrawerExpert
 from sim.experts.pick_place import PickExpert, PlaceExpert
+from sim.experts.pour import PourExpert
 from sim.experts.wipe import WipeExpert
 from sim.tasks.base import Task
 
@@ -17,6 +19,8 @@ PRIMITIVE_EXPERTS: dict[str, type[Expert]] = {
     "open_drawer": OpenDrawerExpert,
     "close_drawer": CloseDrawerExpert,
     "wipe": WipeExpert,
+    "pour": PourExpert,
+    "insert_stick": InsertStickExpert,
 }
 
 

@@ -23,7 +23,7 @@ from sim import geometry
 from sim.physics import Physics
 from sim.spec import DEFAULT_CONTROL_HZ
 
-FAILURE_KINDS = ("object_dropped", "knocked_over", "missed_grasp", "stalled", "drawer_jammed")
+FAILURE_KINDS = ("object_dropped", "knocked_over", "missed_grasp", "stalled", "drawer_jammed", "spilled")
 
 STALL_SECONDS = 4.0  # no EE motion and no width change for this long counts as a stall
 STALL_MOTION_M = 0.01
