@@ -178,8 +178,9 @@ class PourExpert(OrientedExpert):
         grasped = p.is_grasped(task.group[self.stage.target])
         done = task.stage_done(self.stage)
         if self.phase == "":
-            if grasped:
-                self.set_phase("release" if done else "unroll" if self._poured_enough() else "lift")
+            if grasped:  # a pitcher still tipped (a pour cut short) is rolled back up first
+                tipped = abs(self.cmd_roll) > 0.2
+                self.set_phase("release" if done else "unroll" if self._poured_enough() or tipped else "lift")
             elif done:
                 self.set_phase("back" if np.linalg.norm(p.ee_pos() - self._handle()) < 0.04 else "rise")
             else:
@@ -250,7 +251,9 @@ class PourExpert(OrientedExpert):
         high_z = ee[2] + (rim + CUP_CLEARANCE - lowest)
         if self.phase == "lift":
             self.set_goal(np.array([self.cmd_pos[0], self.cmd_pos[1], carry_z]), width=0.0, slow=True)
-            if lowest > LIFT_CLEARANCE - 0.005:
+            if lowest > rim:  # already up at the cup (a pour cut short): never come down onto its rim
+                self.set_phase("raise")
+            elif lowest > LIFT_CLEARANCE - 0.005:
                 self.set_phase("carry")
         if self.phase == "carry":
             goal = np.array([ee[0] + waiting[0] - center[0], ee[1] + waiting[1] - center[1], carry_z])
