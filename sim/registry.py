@@ -8,9 +8,10 @@ from sim.tasks.drawer import Drawer
 from sim.tasks.pick_sponge import PickSponge
 from sim.tasks.sponge_wiping import SpongeWiping
 from sim.tasks.stack3 import Stack3
+from sim.tasks.sweeping import Sweeping
 
 TASKS: dict[str, type[Task]] = {"stack3": Stack3, "drawer": Drawer, "pick_sponge": PickSponge, "coffee": Coffee,
-                                "sponge_wiping": SpongeWiping}
+                                "sponge_wiping": SpongeWiping, "sweeping": Sweeping}
 
 
 def make_task(name: str) -> Task:

@@ -9,6 +9,7 @@ from sim.experts.coffee import InsertStickExpert
 from sim.experts.drawer import CloseDrawerExpert, OpenDrawerExpert
 from sim.experts.pick_place import PickExpert, PlaceExpert
 from sim.experts.pour import PourExpert
+from sim.experts.sweep import HangExpert, SweepExpert
 from sim.experts.wipe import WipeExpert
 from sim.tasks.base import Task
 
@@ -21,6 +22,8 @@ PRIMITIVE_EXPERTS: dict[str, type[Expert]] = {
     "wipe": WipeExpert,
     "pour": PourExpert,
     "insert_stick": InsertStickExpert,
+    "sweep": SweepExpert,
+    "hang": HangExpert,
 }
 
 

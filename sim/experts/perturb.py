@@ -33,6 +33,7 @@ from sim.spec import MAX_WIDTH
 FAULTS = ("displace", "offset", "early_release", "abort")
 MAX_ATTEMPTS = 6
 MAX_FAULT_STEPS = 60
+REACH_ATTEMPTS = 4  # demonstrators tried for reaching the stage
 REACH_STAGE_STEP_FACTOR = 1.0  # fraction of the episode limit the full-task expert gets to reach the stage
 
 
@@ -95,8 +96,13 @@ def make_stage_start(env, stage_index: int, seed: int, fault: str | None = None)
     if fault is not None and fault not in FAULTS:
         raise ValueError(f"unknown fault {fault!r}; known: {list(FAULTS)}")
     rng = np.random.default_rng([seed, stage_index, 0x5EED])
-    env.reset(seed=seed)
-    if not reach_stage(env, stage_index, rng):
+    # a demonstrator may jump past the stage (a Sweeping stroke that sweeps two blocks in at once):
+    # then another one (the rng has moved on) plays the same scene again
+    for _ in range(REACH_ATTEMPTS):
+        env.reset(seed=seed)
+        if reach_stage(env, stage_index, rng):
+            break
+    else:
         raise RuntimeError(f"expert did not reach stage {stage_index} of {env.task.name} from seed {seed}")
     start = env.snapshot()
     for attempt in range(1, MAX_ATTEMPTS + 1):
