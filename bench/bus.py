@@ -9,13 +9,14 @@ call on a request built once. The zenoh sender is a lossless publisher for that 
 blocks, like the websocket, rather than encode frames it would drop); the latest-only row is
 how a camera consumer takes frames from a dropping publisher.
 
-    python bench/bus.py [--blocks 10] [--calls 300] [--rounds 5] [--stream-seconds 1]
+    python bench/bus.py [--blocks 10] [--calls 300] [--rounds 9] [--stream-seconds 0.5]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import subprocess
 import sys
 import threading
@@ -181,20 +182,37 @@ def zenoh_latest_window(bus: Bus, seconds: float) -> tuple[float, float, float]:
     return (count - 1) / max(t_last - t_first, 1e-9), run["sent"] / max(run["seconds"], 1e-9), sub.shared_memory / (count + 1)
 
 
-def zenoh_every_frame_window(config: BusConfig, seconds: float) -> float:
-    """One window with a callback subscriber that decodes every frame on Zenoh's thread (frames/s)."""
+def cpu_seconds(*pids: int) -> float:
+    """User + system CPU time the processes (all their threads) have used so far (Linux)."""
+    total = 0
+    for pid in pids:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        total += int(fields[11]) + int(fields[12])
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+def zenoh_every_frame_window(config: BusConfig, server_pid: int, seconds: float) -> tuple[float, float]:
+    """One window with a callback subscriber that decodes every frame on Zenoh's thread:
+    (frames/s, CPU seconds per frame of sender and receiver processes together)."""
     stamps: list[float] = []
     with Bus(config, RUN_ID) as bus:
         bus.on_message(bus.keys.obs("cam-lossless"), Observation, lambda _frame: stamps.append(time.perf_counter()))
         time.sleep(0.3)
+        cpu = cpu_seconds(os.getpid(), server_pid)
         bus.client(bus.keys.service_op("bench", "0", "stream"), Reply, "bench").call(
             Command(name="stream", args={"seconds": seconds, "publisher": "lossless"}))
         time.sleep(seconds + 0.3)
-    return (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9) if len(stamps) > 1 else 0.0
+        cpu = cpu_seconds(os.getpid(), server_pid) - cpu
+    if len(stamps) < 2:
+        return 0.0, float("nan")
+    return (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9), cpu / len(stamps)
 
 
-def websocket_window(ws, seconds: float) -> float:
-    """One window of the camera stream over the websocket: every frame is decoded (frames/s)."""
+def websocket_window(ws, server_pid: int, seconds: float) -> tuple[float, float]:
+    """One window of the camera stream over the websocket, every frame decoded:
+    (frames/s, CPU seconds per frame of sender and receiver processes together)."""
+    cpu = cpu_seconds(os.getpid(), server_pid)
     ws.send(encode(Command(name="stream", args={"seconds": seconds})))
     count, first, last = 0, 0.0, 0.0
     while True:
@@ -205,20 +223,28 @@ def websocket_window(ws, seconds: float) -> float:
         if count == 0:
             first = last
         count += 1
-    return (count - 1) / max(last - first, 1e-9)
+    cpu = cpu_seconds(os.getpid(), server_pid) - cpu
+    return (count - 1) / max(last - first, 1e-9), cpu / max(count, 1)
 
 
-def stream_rounds(bus: Bus, config: BusConfig, ws, rounds: int, seconds: float) -> dict[str, list[float]]:
-    """Interleaved windows (zenoh latest-only, zenoh every frame, websocket) so noise hits all alike."""
+def stream_rounds(bus: Bus, config: BusConfig, ws, pids: tuple[int, int], rounds: int,
+                  seconds: float) -> dict[str, list[float]]:
+    """Interleaved windows (zenoh every frame, websocket, zenoh latest-only), the first two in
+    alternating order, so machine noise hits all alike."""
     zenoh_latest_window(bus, 0.3)  # warm-up: Zenoh sets up its shared-memory pool lazily
-    out: dict[str, list[float]] = {"latest": [], "published": [], "shared_memory": [], "every": [], "websocket": []}
+    out: dict[str, list[float]] = {key: [] for key in (
+        "latest", "published", "shared_memory", "every", "every_cpu", "websocket", "websocket_cpu")}
     for r in range(rounds):
+        pair = [("every", lambda: zenoh_every_frame_window(config, pids[0], seconds)),
+                ("websocket", lambda: websocket_window(ws, pids[1], seconds))]
+        for key, window in pair if r % 2 == 0 else pair[::-1]:
+            fps, cpu = window()
+            out[key].append(fps)
+            out[f"{key}_cpu"].append(cpu)
         taken, published, shared_memory = zenoh_latest_window(bus, seconds)
         out["latest"].append(taken)
         out["published"].append(published)
         out["shared_memory"].append(shared_memory)
-        out["every"].append(zenoh_every_frame_window(config, seconds))
-        out["websocket"].append(websocket_window(ws, seconds))
         print(f"\rstream round {r + 1}/{rounds}", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
     return out
@@ -253,7 +279,7 @@ def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
                     samples[name] += timed_calls(call, calls)
                 print(f"\rlatency block {block + 1}/{blocks}", end="", file=sys.stderr, flush=True)
             print(file=sys.stderr)
-            stream = stream_rounds(bus, config, ws, rounds, stream_seconds)
+            stream = stream_rounds(bus, config, ws, (servers[0].pid, servers[1].pid), rounds, stream_seconds)
     finally:
         for proc in servers:
             proc.kill()
@@ -273,15 +299,16 @@ def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
     ratio = float(np.median(ratios))
     print(f"\n## Camera stream: 96x96x3 uint8 Observation messages, sender -> receiver process, "
           f"{rounds} interleaved rounds x {stream_seconds:g} s (median [min-max] frames/s decoded)\n")
-    print("| transport | frames/s | ratio to websocket |")
-    print("|---|---:|---:|")
+    print("| transport | frames/s | ratio to websocket | CPU us / frame, both processes |")
+    print("|---|---:|---:|---:|")
     for name, key in (("zenoh, every frame (lossless publisher, callback decodes each)", "every"),
                       ("websocket (every frame)", "websocket"),
                       ("zenoh, latest-only (drop publisher, ring of 1, decode on take)", "latest")):
         fps = stream[key]
         per_round = [f / w for f, w in zip(fps, stream["websocket"], strict=True)]
+        cpu = f"{np.median(stream[key + '_cpu']) * 1e6:.0f}" if key + "_cpu" in stream else "-"
         print(f"| {name} | {np.median(fps):,.0f} [{min(fps):,.0f}-{max(fps):,.0f}] | "
-              f"{np.median(per_round):.2f} [{min(per_round):.2f}-{max(per_round):.2f}] |")
+              f"{np.median(per_round):.2f} [{min(per_round):.2f}-{max(per_round):.2f}] | {cpu} |")
     print(f"\nlatest-only: the sender published {np.median(stream['published']):,.0f} frames/s meanwhile; the "
           "consumer decodes only the newest when it comes back for one (a camera consumer's mode, not a "
           f"throughput mode); {np.median(stream['shared_memory']):.0%} of the frames it took came through shared memory")
@@ -303,8 +330,8 @@ def main() -> None:
     parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--blocks", type=int, default=10)
     parser.add_argument("--calls", type=int, default=300)
-    parser.add_argument("--rounds", type=int, default=5, help="interleaved camera-stream rounds")
-    parser.add_argument("--stream-seconds", type=float, default=1.0, help="length of one stream window")
+    parser.add_argument("--rounds", type=int, default=9, help="interleaved camera-stream rounds")
+    parser.add_argument("--stream-seconds", type=float, default=0.5, help="length of one stream window")
     args = parser.parse_args()
     if args.serve == "zenoh":
         serve_zenoh(args.port)
