@@ -418,11 +418,12 @@ class Coffee(Task):
             if tr["pitcher_held"][name] and not held and not supported:
                 events.append(failure_event("object_dropped", step, t, f"{name} slipped or was released in the air"))
             tr["pitcher_held"][name] = held
-            # a held pitcher is tilted on purpose; one that lies tipped once let go was knocked over
-            upright = held or self.tilt(name) < PITCHER_TIPPED
-            if tr["pitcher_upright"][name] and not upright:
-                events.append(failure_event("knocked_over", step, t, f"{name} tipped over"))
-            tr["pitcher_upright"][name] = upright
+            # a held pitcher is tilted on purpose (and a grasp may flicker): judged only while let go
+            if not held:
+                upright = self.tilt(name) < PITCHER_TIPPED
+                if tr["pitcher_upright"][name] and not upright:
+                    events.append(failure_event("knocked_over", step, t, f"{name} tipped over"))
+                tr["pitcher_upright"][name] = upright
             if self.object_position(name)[2] < -0.05 and not tr["pitcher_off_table"][name]:
                 tr["pitcher_off_table"][name] = True
                 events.append(failure_event("object_dropped", step, t, f"{name} fell off the table"))
