@@ -1,8 +1,10 @@
 """msgpack with numpy arrays as raw bytes + dtype + shape. Never pickle.
 
 An array travels as the map ``{"__ndarray__": true, "dtype": "<f4", "shape": [16, 7],
-"data": <bytes>}``: readable from any language with a msgpack library, zero-copy on
-decode (the array is a read-only view of the payload). Only fixed-size numeric and bool
+"data": <bytes>}``: readable from any language with a msgpack library. Decoding does not
+copy the array again: it is a read-only view of the ``bytes`` msgpack unpacks its data into
+(msgpack's one copy; Zenoh 1.10's Python ``ZBytes`` has no buffer protocol, so a received
+payload is one ``to_bytes()`` copy before that). Only fixed-size numeric and bool
 dtypes are accepted; object, string and structured dtypes are refused because they would
 need pickle or a second schema.
 """

@@ -190,6 +190,10 @@ class StreamClient(Client[R]):
     caller polls: yielding the CPU between polls for the first ``SPIN_S`` (a model reply usually
     comes within it), then sleeping ``POLL_S`` between polls so a long request does not burn a core.
     Measured on this 2-core machine: p50 0.42-0.59 ms vs 0.70-0.85 ms with a callback + queue.
+    No better in interleaved A/B runs (same p50 within noise, 0.37-0.47 ms): a blocking ``recv``
+    on the channel, server callbacks on Zenoh's receive thread (``indirect=False``), QoS off,
+    batching off, shared memory off. Of a ~0.37 ms call, ~0.18 ms is the codec and handler (3-5x
+    their in-process cost: cold caches on a loaded machine) and ~0.18 ms the two Zenoh transits.
     Calls on one client are serialised (a lock); use one client per thread for concurrency.
     """
 

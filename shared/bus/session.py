@@ -1,10 +1,11 @@
 """The Bus: one Zenoh session per process, with typed request/reply, pub/sub, latched
 topics and liveliness. This package is the only place in skillshot that imports zenoh.
 
-Threading contract: handlers and callbacks run on Zenoh's receive threads. Keep them short
-(decode, hand off, reply); a server whose work is long, or must stay on one thread (an
-OpenGL context, a CUDA stream), passes an ``executor`` to :meth:`Bus.serve` so the receive
-thread is never blocked.
+Threading contract: handlers and callbacks run on Zenoh's callback thread (zenoh-python
+hands each sample from its receive thread to one Python thread; measured here, running them
+on the receive thread itself was no faster). Keep them short (decode, hand off, reply); a
+server whose work is long, or must stay on one thread (an OpenGL context, a CUDA stream),
+passes an ``executor`` to :meth:`Bus.serve` so the callback thread is never blocked.
 
 Never fork a process after opening a Bus (Zenoh's threads do not survive fork): start
 children with ``subprocess`` or the ``spawn`` multiprocessing context.
@@ -250,7 +251,7 @@ class Bus:
 
         A request that fails to decode, or a handler that raises, gets an :class:`ErrorReply`
         naming the problem; the server keeps serving. Without ``executor`` the handler runs on
-        Zenoh's receive thread (lowest latency, for sub-millisecond handlers); with one, each
+        Zenoh's callback thread (lowest latency, for sub-millisecond handlers); with one, each
         request is handed to it (long handlers; handlers bound to one thread). The caller
         owns the executor and shuts it down.
         """
