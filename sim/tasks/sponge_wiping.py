@@ -29,6 +29,8 @@ BOWL_WALL_SEGMENTS = 18
 BOWL_FRICTION = "0.3 0.005 0.0001"  # glazed; the sponge and the pads bring their own (contact priority)
 MARKER_SPACING = 0.015
 MARKER_MAX_RADIUS = 0.04  # markers on the floor within this radius of the centre
+# square stains: as 21 flat cylinders they made a 96 x 96 frame ~8x slower on a software renderer
+MARKER_HALF = 0.006
 WIPE_MARGIN = 0.002  # m beyond the sponge's footprint that still counts as under it
 WIPE_DEPTH = 0.006
 WIPE_FRACTION = 0.9
@@ -81,7 +83,7 @@ def _bowl_xml() -> str:
                      f'{top + half_len * math.cos(tilt):.5f}" quat="{q}" size="{thick} {seg_half:.5f} {half_len:.5f}" '
                      f'material="bowl" friction="{BOWL_FRICTION}"/>')
     markers = "".join(
-        f'<site name="dirt{i}" type="cylinder" pos="{x:.4f} {y:.4f} {top + 0.0003}" size="0.007 0.0003" '
+        f'<site name="dirt{i}" type="box" pos="{x:.4f} {y:.4f} {top + 0.0003}" size="{MARKER_HALF} {MARKER_HALF} 0.0003" '
         f'rgba="0.45 0.3 0.15 1"/>' for i, (x, y) in enumerate(marker_offsets()))
     return f"""
     <body name="bowl" pos="0 0.13 0" mocap="true">
