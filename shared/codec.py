@@ -40,17 +40,22 @@ def _encode_default(obj: Any) -> Any:
     raise WireError(f"cannot encode a value of type {type(obj).__name__}")
 
 
+# dtype string -> item size, so decoding an array builds no np.dtype (this runs per array, per frame)
+_ITEMSIZE = {d: np.dtype(d).itemsize for d in ALLOWED_DTYPES}
+
+
 def _decode_hook(obj: dict) -> Any:
     if obj.get(_ARRAY_TAG) is not True:
         return obj
     dtype, shape, data = obj.get("dtype"), obj.get("shape"), obj.get("data")
-    if dtype not in ALLOWED_DTYPES:
+    itemsize = _ITEMSIZE.get(dtype) if isinstance(dtype, str) else None
+    if itemsize is None:
         raise WireError(f"array dtype {dtype!r} is not allowed")
-    if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
+    if not isinstance(shape, list) or not all(type(n) is int and n >= 0 for n in shape):
         raise WireError(f"array shape {shape!r} is not a list of non-negative ints")
     if not isinstance(data, bytes | bytearray | memoryview):
         raise WireError("array data is not bytes")
-    expected = math.prod(shape) * np.dtype(dtype).itemsize
+    expected = math.prod(shape) * itemsize
     if len(data) != expected:
         raise WireError(f"array data has {len(data)} bytes, dtype {dtype} and shape {shape} need {expected}")
     return np.frombuffer(data, dtype=dtype).reshape(tuple(shape))

@@ -8,6 +8,7 @@ field (see :mod:`shared.messages`), so validation rules live next to the field t
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -91,15 +92,22 @@ class Array(Spec):
     shape: tuple[int | None, ...] | None = None  # None = any rank
     finite: bool = True  # refuse NaN / inf (floats only)
 
+    @functools.cached_property
+    def _dtype(self) -> np.dtype:  # built once per spec, not per checked array
+        return np.dtype(self.dtype)
+
     def check(self, value, path):
         if not isinstance(value, np.ndarray):
             raise WireError(f"expected a numpy array, got {type(value).__name__}", path)
-        if value.dtype != np.dtype(self.dtype):
+        if value.dtype != self._dtype:
             raise WireError(f"dtype {value.dtype} where {self.dtype} is required", path)
         if self.shape is not None:
-            ok = value.ndim == len(self.shape) and all(
-                want is None or want == got for want, got in zip(self.shape, value.shape, strict=True)
-            )
+            ok = value.ndim == len(self.shape)
+            if ok:
+                for want, got in zip(self.shape, value.shape, strict=True):
+                    if want is not None and want != got:
+                        ok = False
+                        break
             if not ok:
                 want = tuple("*" if n is None else n for n in self.shape)
                 raise WireError(f"shape {value.shape} where {want} is required", path)
