@@ -1,7 +1,8 @@
 """Pick and place experts: grasp an object from above; carry it and set it down on a support.
 
 Task hooks they use (see ``sim.tasks.base.Task``): ``grasp_yaw``, ``object_half_height``,
-``grasp_height``, ``place_goal`` and ``travel_height``.
+``grasp_height``, ``place_goal`` and ``travel_height``; optionally ``slide_targets``, the objects
+the pick expert may drag clear of an obstacle (default none: a rigid cube or roll would tip over).
 """
 
 from __future__ import annotations
@@ -36,9 +37,9 @@ class PickExpert(Expert):
     """Phases: clear (open, rise) -> approach (hover over object) -> descend -> close -> lift.
 
     A pad held up by another object on the way down, or jammed against one while closing, means the
-    target lies too close to it: slide_lift (rise, fingers nearly shut) -> slide_press (pad tips
-    pressed on the target's top) -> slide (drag it away from the obstacle) -> clear, and try again.
-    A descent held up by anything else just starts over.
+    target lies too close to it: if the task lists the target in ``slide_targets``, slide_lift
+    (rise) -> slide_press (nearly closed pad tips pressed on the target's top) -> slide (drag it away
+    from the obstacle) -> clear, and try again. Any other descent held up just starts over.
     """
 
     SLIDE_PHASES = ("slide_lift", "slide_press", "slide")
@@ -114,8 +115,11 @@ class PickExpert(Expert):
             self.set_phase("approach")
 
     def _obstacle_side(self) -> np.ndarray | None:
-        """Horizontal unit vector from the one pad touching another object toward the other pad, or None."""
+        """Horizontal unit vector from the one pad touching another object toward the other pad; None if
+        no single pad does or the target is not one to slide."""
         task, p = self.task, self.task.physics
+        if self.stage.target not in getattr(task, "slide_targets", ()):
+            return None
         target = task.group[self.stage.target]
         left = right = False
         for group in task.group.values():

@@ -128,6 +128,8 @@ class PickSponge(Task):
         "sponge_sin2yaw", "sponge_cos2yaw", "sponge_length", "sponge_width", "sponge_height",
     )
     graspable: ClassVar[tuple[str, ...]] = ("sponge",)
+    # the pick expert may drag it clear of an obstacle (the pads grip it better than the table does)
+    slide_targets: ClassVar[tuple[str, ...]] = ("sponge",)
 
     def mjcf(self) -> tuple[str, str]:
         return "", sponge_xml()
