@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from services.improve.config import SEED_BASE, ImproveConfig
 from services.improve.initial import labelled_rollouts, skill_demos
 from services.learning import load_checkpoint
 from services.serving.clients import PolicyClient
 from services.shooter.evaluate import evaluate
+from services.shooter.loop import ShootingParams
 from services.shooter.metrics import bootstrap
 from services.sim.robot import SimRobot
 from services.trainer.data import DataPart
@@ -33,6 +35,7 @@ from sim.experts.perturb import make_stage_start
 
 EVAL_SEEDS = list(range(900_000, 900_020))
 SKILL_LIMIT = 100  # M
+HOLD_NOTE = "(+ c x skill_exec actions)"
 
 
 def _free_port() -> int:
@@ -93,24 +96,33 @@ def _ms(samples: list[float]) -> tuple[float, float]:
     return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
 
 
-def skill_success(task: str, checkpoint: str, seeds: int = 20) -> dict[str, float]:
-    """Each skill from perturbed / failure starts: success = its stage's predicate within M actions."""
+def skill_success(task: str, checkpoint: str, seeds: int = 20) -> dict[str, tuple[object, object]]:
+    """Each skill from perturbed / failure starts, executed as the shooter runs it (``skill_exec`` actions
+    per chunk): (reached, held) bootstrap estimates. Reached: its stage's predicate within M actions. Held:
+    the predicate still true after the skill kept control for another c x skill_exec actions -- the critic's
+    c consecutive checks before the judge verifies a repair, which a skill that drifts after finishing fails.
+    """
     library = load_checkpoint(checkpoint, kind="skill")
+    params = ShootingParams()
+    hold = params.consecutive_ok * params.skill_exec
     env = Env(task, cameras=())
     out = {}
     for index, stage in enumerate(env.task.stages):
         skill = library.for_skill(stage.name)
-        wins = []
+        reached, held = [], []
         for seed in range(800_000, 800_000 + seeds):
             make_stage_start(env, index, seed)
             obs = env.observation()
-            executed = 0
-            while executed < SKILL_LIMIT and not env.monitor.predicates[index]:
-                for action in skill.sample(obs)[:4]:
+            executed, first = 0, None
+            while executed < (SKILL_LIMIT if first is None else first + hold):
+                for action in skill.sample(obs)[:params.skill_exec]:
                     obs, *_ = env.step(action)
                     executed += 1
-            wins.append(float(env.monitor.predicates[index]))
-        out[stage.name] = bootstrap(wins)
+                if first is None and env.monitor.predicates[index]:
+                    first = executed
+            reached.append(float(first is not None))
+            held.append(float(first is not None and bool(env.monitor.predicates[index])))
+        out[stage.name] = (bootstrap(reached), bootstrap(held))
     env.close()
     return out
 
@@ -133,10 +145,12 @@ def sim_rows(root: Path, steps: int) -> list[str]:
                           EVAL_SEEDS)
             lines.append(f"| {task} | BC policy, {n} demos | 20 | {ev.success} | {ev.progress.mean:.2f} |")
             env.close()
-        library = skill_demos(task, base / "skills", 25, 100_000, ())
+        per_stage = ImproveConfig().skill_demos  # what the improvement loop's skill library is trained on
+        library = skill_demos(task, base / "skills", per_stage, SEED_BASE["skill_demos"], ())
         skills = _train("skill", [DataPart(str(base / "skills"))], base / "ck", steps, skills=library)
-        for name, estimate in skill_success(task, skills).items():
-            lines.append(f"| {task} | skill `{name}` from perturbed starts | 20 | {estimate} | - |")
+        for name, (reached, held) in skill_success(task, skills).items():
+            lines.append(f"| {task} | skill `{name}` from perturbed starts ({per_stage} demos/stage): reached, "
+                         f"held {HOLD_NOTE} | 20 | {reached}; held {held} | - |")
         labelled = labelled_rollouts(task, policies[25], base / "labelled", list(range(200_000, 200_030)), ())
         value = _train("value", [DataPart(str(labelled), episodes=tuple(range(20)))], base / "ck", steps)
         audit = trigger_audit(value, labelled, held_out_from=20)

@@ -16,10 +16,11 @@ import torch
 from torch import nn
 
 from services.learning.config import ModelConfig
-from services.learning.encoders import ObservationEncoder
+from services.learning.encoders import ObservationEncoder, derived_state_features
 from services.learning.features import (
     ACTION,
     OBJECTS,
+    RELATIVE_ACTION,
     STATE,
     TASK,
     ObservationSpec,
@@ -48,7 +49,9 @@ class LearnedModel(nn.Module, ABC):
         dims = {STATE: config.proprio_dim, ACTION: config.action_dim}
         if config.uses_object_state:
             dims[OBJECTS] = config.objects_dim
-        self.normalizer = Normalizer(dims, modes={ACTION: config.action_norm})
+        if config.relative_actions:  # absolute stats still bound the returned actions
+            dims[RELATIVE_ACTION] = config.action_dim
+        self.normalizer = Normalizer(dims, modes={ACTION: config.action_norm, RELATIVE_ACTION: config.action_norm})
         self.obs_encoder = ObservationEncoder(config)
         self.text_table = TextTable(config.text_encoder, config.text_dim)
         # Provenance, filled in by save/load: which checkpoint these weights are, and which they came from.
@@ -110,18 +113,30 @@ class LearnedModel(nn.Module, ABC):
         return collate(windows)
 
     def encode(self, batch: Mapping[str, Any], augment_rng: np.random.Generator | None = None) -> torch.Tensor:
-        """Collated features -> ``[B, cond_dim]``. ``augment_rng`` turns on training-time image augmentation."""
+        """Collated features -> ``[B, cond_dim]``. ``augment_rng`` turns on training-time augmentation (image shift, state noise)."""
         clip = self.config.state_clip or None
-        proprio = self.normalizer.normalize(STATE, self.tensor(batch[STATE]), clip)
-        objects = None
+        raw_proprio = self.tensor(batch[STATE])
+        proprio = self._noisy(self.normalizer.normalize(STATE, raw_proprio, clip), augment_rng)
+        objects = raw_objects = None
         if self.config.uses_object_state:
-            objects = self.normalizer.normalize(OBJECTS, self.tensor(batch[OBJECTS]), clip)
+            raw_objects = self.tensor(batch[OBJECTS])
+            objects = self._noisy(self.normalizer.normalize(OBJECTS, raw_objects, clip), augment_rng)
+        derived = None
+        if self.config.derived_state_dim:
+            derived = self._noisy(derived_state_features(self.config, raw_proprio, raw_objects), augment_rng)
         images = {name: self.tensor(batch[image_key(name)], torch.uint8) for name in self.obs_encoder.cameras}
         embeddings, index = self.text_table.lookup(list(batch[TASK]))
         text = embeddings.to(self.device), index.to(self.device)
-        if self.config.image_shift == 0:
-            augment_rng = None
-        return self.obs_encoder(proprio, objects, images, text, augment_rng)
+        return self.obs_encoder(proprio, objects, images, text, augment_rng if self.config.image_shift else None,
+                                derived)
+
+    def _noisy(self, normalized: torch.Tensor, rng: np.random.Generator | None) -> torch.Tensor:
+        """Training-time state-noise augmentation (``config.state_noise``, normalised units); drawn with numpy
+        from the training stream so a run stays reproducible from its seed."""
+        if rng is None or not self.config.state_noise:
+            return normalized
+        noise = rng.standard_normal(tuple(normalized.shape), dtype=np.float32) * self.config.state_noise
+        return normalized + torch.from_numpy(noise).to(normalized.device)
 
     def initial_noise(self, batch_size: int, shape: tuple[int, ...], noise: np.ndarray | None) -> torch.Tensor:
         """``noise`` checked against ``[batch_size, *shape]`` and flattened, or drawn from the model's generator."""

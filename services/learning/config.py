@@ -8,8 +8,9 @@ it was written. Nothing here reads files or the environment: a config is whateve
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 OBS_MODES = ("state", "rgb", "rgb+state")
 TEXT_ENCODERS = ("minilm", "hashed")
@@ -22,7 +23,13 @@ def _require(condition: bool, message: str) -> None:
 
 
 class JsonConfig:
-    """Mixin: ``to_dict``/``from_dict`` for flat dataclasses whose tuple fields arrive as JSON lists."""
+    """Mixin: ``to_dict``/``from_dict`` for flat dataclasses whose tuple fields arrive as JSON lists.
+
+    ``from_dict`` reads a config written before a field existed with the field's ``LEGACY_DEFAULTS`` value
+    (what that code did) rather than today's default: a checkpoint's config must rebuild the model it saved.
+    """
+
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {}
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)  # type: ignore[call-overload]
@@ -37,7 +44,7 @@ class JsonConfig:
             name: tuple(_to_tuple(v) for v in value) if isinstance(value, list) else value
             for name, value in data.items()
         }
-        return cls(**values)
+        return cls(**{**{k: v for k, v in cls.LEGACY_DEFAULTS.items() if k in known}, **values})
 
 
 def _to_tuple(value: Any) -> Any:
@@ -47,6 +54,9 @@ def _to_tuple(value: Any) -> Any:
 @dataclass(frozen=True)
 class ModelConfig(JsonConfig):
     """Architecture of the flow-matching action-chunk policy (task policy and skills alike)."""
+
+    # Fields added after checkpoints were first written, with the behaviour those checkpoints were trained with.
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"relative_actions": False, "supervise_padding": False}
 
     # Which observation parts feed the encoder: "state" (proprio + object state MLP), "rgb" (a small
     # CNN per camera + proprio) or "rgb+state" (both). The rgb config never sees privileged object state.
@@ -71,6 +81,23 @@ class ModelConfig(JsonConfig):
     cnn_keypoints: int = 32
     # Random-shift augmentation in pixels applied to training images (0 disables); DrQ-style.
     image_shift: int = 4
+    # Start indices, in the object-state vector, of (x, y, z) world positions (e.g. each cube's centre, the
+    # drawer handle); each adds the object's position relative to the gripper's TCP (objects - ee, in units
+    # of relative_scale metres) to the state input, so "go to the object" is the same function wherever the
+    # object and the gripper are. Empty disables; see relative_position_indices to derive it from names.
+    relative_positions: tuple[int, ...] = ()
+    relative_scale: float = 0.1
+    # Add sin / cos of the gripper yaw and of twice it (the two-jaw gripper looks the same every half turn) to
+    # the state input: the rotation vector's z wraps at +-pi, which a push at yaw pi crosses back and forth.
+    yaw_features: bool = False
+    # Std of Gaussian noise added to the normalised proprio and object-state inputs of training windows
+    # (0 disables): the closed-loop policy sees states a little off the demonstrations' and must still act.
+    state_noise: float = 0.0
+    # Train on the padded steps of a chunk that runs past its episode's end (padded with the last action,
+    # i.e. "hold the final command") instead of masking them out. None: the model kind decides (a skill
+    # holds -- its demos end when its stage is done, and the shooter keeps running it until the critic is
+    # satisfied -- a task policy masks, since its repair segments end where the policy takes over again).
+    supervise_padding: bool | None = None
     # Hidden layers (hidden_dim wide) of the observation encoder between its input projection and its
     # cond_dim output; they
     # run once per chunk, not per Euler step, so depth here costs training time but almost no latency.
@@ -97,6 +124,11 @@ class ModelConfig(JsonConfig):
     state_clip: float = 5.0
     # How actions are normalised from dataset stats: "mean_std" (z-score) or "min_max" (to [-1, 1]).
     action_norm: str = "mean_std"
+    # Predict each chunk relative to the TCP pose it starts from (position minus the TCP's, yaw minus its yaw;
+    # UMI's relative trajectories) rather than as absolute world targets. The policy still returns absolute
+    # actions. "Descend 5 cm", "lift", "hold still" are then the same numbers anywhere on the table, and the
+    # yaw target no longer jumps between -pi and pi. Needs proprio and actions laid out as sim.spec's.
+    relative_actions: bool = False
     # Seed of the generator that draws initial noise when sample() gets noise=None.
     noise_seed: int = 0
     # Clip sampled actions to the per-dimension [min, max] of the training actions: the demos were valid
@@ -117,6 +149,13 @@ class ModelConfig(JsonConfig):
         _require(self.time_embed_dim % 2 == 0, f"time_embed_dim must be even, got {self.time_embed_dim}")
         _require(self.time_beta_alpha > 0 and self.time_beta_beta > 0, "time Beta parameters must be > 0")
         _require(self.image_shift >= 0, f"image_shift must be >= 0, got {self.image_shift}")
+        _require(self.state_noise >= 0, f"state_noise must be >= 0, got {self.state_noise}")
+        _require(self.relative_scale > 0, f"relative_scale must be > 0, got {self.relative_scale}")
+        if self.relative_positions:
+            _require(self.uses_object_state, "relative_positions needs an obs_mode with object state")
+            _require(all(0 <= i <= self.objects_dim - 3 for i in self.relative_positions),
+                     f"relative_positions {self.relative_positions} must index (x, y, z) triples within "
+                     f"objects_dim={self.objects_dim}")
         _require(self.state_clip >= 0, f"state_clip must be >= 0, got {self.state_clip}")
         if self.uses_images:
             _require(len(self.cameras) >= 1, "rgb modes need at least one camera")
@@ -128,12 +167,26 @@ class ModelConfig(JsonConfig):
             _require(self.objects_dim >= 1, f"obs_mode {self.obs_mode!r} needs objects_dim >= 1")
 
     @property
+    def derived_state_dim(self) -> int:
+        """Width of the state features computed from proprio and object state (relative positions, yaw)."""
+        return 3 * len(self.relative_positions) + (4 if self.yaw_features else 0)
+
+    @property
     def uses_images(self) -> bool:
         return self.obs_mode in ("rgb", "rgb+state")
 
     @property
     def uses_object_state(self) -> bool:
         return self.obs_mode in ("state", "rgb+state")
+
+
+def relative_position_indices(objects_names: Sequence[str]) -> tuple[int, ...]:
+    """Start index of every ``<name>_x, <name>_y, <name>_z`` run in an object-state layout (a task's
+    ``objects_names``): the positions ``ModelConfig.relative_positions`` expresses relative to the gripper."""
+    names = list(objects_names)
+    return tuple(i for i in range(len(names) - 2)
+                 if names[i].endswith("_x") and names[i + 1] == names[i][:-2] + "_y"
+                 and names[i + 2] == names[i][:-2] + "_z")
 
 
 @dataclass(frozen=True)

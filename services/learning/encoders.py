@@ -89,6 +89,26 @@ def random_shift(images: torch.Tensor, pad: int, rng: np.random.Generator) -> to
     return F.grid_sample(padded, grid, mode="nearest", align_corners=True)
 
 
+# proprio layout (sim.spec.PROPRIO_NAMES): TCP position first, then its rotation vector (top-down: yaw = rz)
+_EE_POSITION = slice(0, 3)
+_EE_YAW = 5
+
+
+def derived_state_features(config: ModelConfig, proprio: torch.Tensor, objects: torch.Tensor | None) -> torch.Tensor:
+    """Raw proprio ``[B, P]`` and object state ``[B, O]`` -> ``[B, config.derived_state_dim]``: each configured
+    object position minus the TCP's (in ``relative_scale`` units), then sin / cos of yaw and 2 x yaw."""
+    parts = []
+    if config.relative_positions:
+        ee = proprio[:, _EE_POSITION]
+        rel = torch.stack([objects[:, i:i + 3] - ee for i in config.relative_positions], dim=1)
+        rel = rel.flatten(1) / config.relative_scale
+        parts.append(rel.clamp(-config.state_clip, config.state_clip) if config.state_clip else rel)
+    if config.yaw_features:
+        yaw = proprio[:, _EE_YAW:_EE_YAW + 1]
+        parts += [yaw.sin(), yaw.cos(), (2 * yaw).sin(), (2 * yaw).cos()]
+    return torch.cat(parts, dim=-1) if parts else proprio.new_zeros((len(proprio), 0))
+
+
 class ObservationEncoder(nn.Module):
     """Fuses proprio, object state (state modes), camera features (rgb modes) and the text embedding.
 
@@ -107,6 +127,7 @@ class ObservationEncoder(nn.Module):
         in_dim = config.proprio_dim
         if config.uses_object_state:
             in_dim += config.objects_dim
+        in_dim += config.derived_state_dim
         in_dim += sum(encoder.out_dim for encoder in self.cameras.values())
         self.features_in = nn.Linear(in_dim, config.hidden_dim)
         self.text_in = nn.Linear(config.text_dim, config.hidden_dim, bias=False)
@@ -116,11 +137,15 @@ class ObservationEncoder(nn.Module):
         self.out = nn.Sequential(*layers, nn.SiLU(), nn.Linear(config.hidden_dim, config.cond_dim))
 
     def forward(self, proprio: torch.Tensor, objects: torch.Tensor | None, images: dict[str, torch.Tensor],
-                text: tuple[torch.Tensor, torch.Tensor], augment_rng: np.random.Generator | None = None) -> torch.Tensor:
-        """``text`` is (distinct embeddings ``[U, text_dim]``, index ``[B]`` of each window's row)."""
+                text: tuple[torch.Tensor, torch.Tensor], augment_rng: np.random.Generator | None = None,
+                derived: torch.Tensor | None = None) -> torch.Tensor:
+        """``text`` is (distinct embeddings ``[U, text_dim]``, index ``[B]`` of each window's row); ``derived``
+        the ``config.derived_state_dim`` features of :func:`derived_state_features`."""
         parts = [proprio]
         if self.config.uses_object_state:
             parts.append(objects)
+        if self.config.derived_state_dim:
+            parts.append(derived)
         for name, encoder in self.cameras.items():
             pixels = images_to_float(images[name])
             if augment_rng is not None:

@@ -23,6 +23,8 @@ TASK = "task"
 ACTION = "action"
 ACTION_IS_PAD = "action_is_pad"
 SOURCE = "source"
+# Normalisation stats of action chunks relative to the TCP pose at the chunk's start (relative_actions).
+RELATIVE_ACTION = "action.relative"
 # Value-model windows add the value target and the proprio observed H steps after the window start.
 VALUE_TARGET = "value.target"
 POST_CHUNK_STATE = "value.post_chunk_state"
@@ -192,3 +194,29 @@ class ArrayWindows:
                 raise ValueError(f"cannot merge window sets with features {sorted(keys)} and {sorted(part.arrays)}")
         arrays = {k: np.concatenate([p.arrays[k] for p in parts]) for k in keys}
         return cls(arrays, [t for p in parts for t in p.tasks.tolist()])
+
+
+# Layouts fixed by sim.spec: action [x, y, z, rx, ry, rz, width]; proprio starts [ee_x, ee_y, ee_z, ee_rx,
+# ee_ry, ee_rz]. A top-down gripper's yaw is rz, which wraps at +-pi.
+_POSITION, _YAW = slice(0, 3), 5
+
+
+def _wrap(angle):
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def to_relative(actions, proprio):
+    """Absolute chunks ``[B, H, A]`` -> relative to each window's TCP (``proprio [B, P]``): position minus the
+    TCP's, yaw minus its yaw (wrapped to [-pi, pi)); tilt and width stay absolute. numpy or torch."""
+    out = actions.clone() if hasattr(actions, "clone") else np.array(actions, copy=True)
+    out[..., _POSITION] = actions[..., _POSITION] - proprio[:, None, _POSITION]
+    out[..., _YAW] = _wrap(actions[..., _YAW] - proprio[:, None, _YAW])
+    return out
+
+
+def to_absolute(relative, proprio):
+    """Inverse of :func:`to_relative` (the yaw wrapped back into [-pi, pi))."""
+    out = relative.clone() if hasattr(relative, "clone") else np.array(relative, copy=True)
+    out[..., _POSITION] = relative[..., _POSITION] + proprio[:, None, _POSITION]
+    out[..., _YAW] = _wrap(relative[..., _YAW] + proprio[:, None, _YAW])
+    return out

@@ -23,7 +23,16 @@ import torch
 
 from services.learning.base import LearnedModel
 from services.learning.config import ModelConfig
-from services.learning.features import ACTION, ACTION_IS_PAD, ObservationSpec, SpecMismatch
+from services.learning.features import (
+    ACTION,
+    ACTION_IS_PAD,
+    RELATIVE_ACTION,
+    STATE,
+    ObservationSpec,
+    SpecMismatch,
+    to_absolute,
+    to_relative,
+)
 from services.learning.flow import FlowHead
 
 Observation = Mapping[str, Any]
@@ -68,6 +77,15 @@ class FlowPolicy(LearnedModel, ChunkPolicy):
         self.head = FlowHead(config.horizon * config.action_dim, config.cond_dim, config.hidden_dim,
                              config.num_layers, config.time_embed_dim)
 
+    # Whether padded chunk steps (past an episode's end: the last action held) are trained on when the config
+    # leaves it to the kind (``supervise_padding=None``); see ModelConfig.supervise_padding.
+    holds_after_end = False
+
+    @property
+    def supervises_padding(self) -> bool:
+        choice = self.config.supervise_padding
+        return self.holds_after_end if choice is None else choice
+
     @property
     def chunk_shape(self) -> tuple[int, int]:
         return self.config.horizon, self.config.action_dim
@@ -78,9 +96,13 @@ class FlowPolicy(LearnedModel, ChunkPolicy):
         if tuple(actions.shape[1:]) != self.chunk_shape:
             raise SpecMismatch(ACTION, f"window chunk shape {tuple(actions.shape[1:])} != model's {self.chunk_shape}")
         cond = self.encode(batch, augment_rng=rng)
-        target = self.normalizer.normalize(ACTION, actions).reshape(len(actions), -1)
+        if self.config.relative_actions:
+            relative = to_relative(actions, self.tensor(batch[STATE]))
+            target = self.normalizer.normalize(RELATIVE_ACTION, relative).reshape(len(actions), -1)
+        else:
+            target = self.normalizer.normalize(ACTION, actions).reshape(len(actions), -1)
         weights = None
-        if ACTION_IS_PAD in batch:
+        if ACTION_IS_PAD in batch and not self.supervises_padding:
             valid = ~self.tensor(batch[ACTION_IS_PAD], torch.bool)
             weights = valid[:, :, None].expand(-1, -1, self.config.action_dim).reshape(len(actions), -1).float()
         return self.head.loss(target, cond, rng, self.config.time_beta_alpha, self.config.time_beta_beta, weights)
@@ -91,7 +113,12 @@ class FlowPolicy(LearnedModel, ChunkPolicy):
         cond = self.encode(batch)
         x0 = self.initial_noise(len(cond), self.chunk_shape, noise)
         normalized = self.head.sample(x0, cond, self.config.num_inference_steps)
-        actions = self.normalizer.unnormalize(ACTION, normalized.view(len(cond), *self.chunk_shape))
+        normalized = normalized.view(len(cond), *self.chunk_shape)
+        if self.config.relative_actions:
+            relative = self.normalizer.unnormalize(RELATIVE_ACTION, normalized)
+            actions = to_absolute(relative, self.tensor(batch[STATE]))
+        else:
+            actions = self.normalizer.unnormalize(ACTION, normalized)
         if self.config.clip_actions:
             actions = self.normalizer.clip_to_range(ACTION, actions)
         return actions.cpu().numpy()
@@ -104,6 +131,8 @@ class SkillModel(FlowPolicy):
     """The skill library: one :class:`FlowPolicy` conditioned on skill descriptions, plus name -> description."""
 
     kind = "skill"
+    # A skill demo ends when its stage is done and the gripper is clear: staying put is what follows.
+    holds_after_end = True
 
     def __init__(self, config: ModelConfig, skills: Mapping[str, str] | None = None):
         super().__init__(config)

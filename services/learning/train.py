@@ -25,7 +25,17 @@ from tqdm.auto import tqdm
 from services.learning.base import LearnedModel
 from services.learning.checkpoint import MODEL_KINDS, CheckpointInfo, load_checkpoint, save_checkpoint
 from services.learning.config import ModelConfig, TrainConfig
-from services.learning.features import ACTION, ACTION_IS_PAD, OBJECTS, SOURCE, STATE, ArrayWindows, collate
+from services.learning.features import (
+    ACTION,
+    ACTION_IS_PAD,
+    OBJECTS,
+    RELATIVE_ACTION,
+    SOURCE,
+    STATE,
+    ArrayWindows,
+    collate,
+    to_relative,
+)
 from services.learning.normalize import Stats, compute_stats
 from services.learning.text import resolve_text_encoder
 
@@ -96,6 +106,27 @@ def stats_from_windows(dataset: ArrayWindows) -> dict[str, dict[str, np.ndarray]
     return compute_stats(dataset.arrays, features, mask)
 
 
+RELATIVE_STATS_WINDOWS = 4096  # windows measured for relative-action stats when they are not in memory
+
+
+def relative_action_stats(dataset: WindowDataset, seed: int = 0) -> dict[str, np.ndarray]:
+    """Stats of the chunks relative to their window's TCP (padded steps excluded); a dataset without arrays in
+    memory is measured on a seeded sample of its windows."""
+    if isinstance(dataset, ArrayWindows):
+        actions, proprio = dataset.arrays[ACTION], dataset.arrays[STATE]
+        pad = dataset.arrays.get(ACTION_IS_PAD)
+    else:
+        count = min(len(dataset), RELATIVE_STATS_WINDOWS)
+        picked = np.random.default_rng(seed).choice(len(dataset), size=count, replace=False)
+        windows = [dataset[int(i)] for i in np.sort(picked)]
+        actions = np.stack([w[ACTION] for w in windows])
+        proprio = np.stack([w[STATE] for w in windows])
+        pad = np.stack([w[ACTION_IS_PAD] for w in windows]) if ACTION_IS_PAD in windows[0] else None
+    relative = to_relative(np.asarray(actions, np.float32), np.asarray(proprio, np.float32))
+    arrays = {RELATIVE_ACTION: relative}
+    return compute_stats(arrays, [RELATIVE_ACTION], None if pad is None else {RELATIVE_ACTION: pad})[RELATIVE_ACTION]
+
+
 def _build_fresh(kind: str, config: ModelConfig, stats: Stats | None, dataset: WindowDataset,
                  model_extra: Mapping[str, Any] | None, seed: int) -> LearnedModel:
     if kind not in MODEL_KINDS:
@@ -106,10 +137,19 @@ def _build_fresh(kind: str, config: ModelConfig, stats: Stats | None, dataset: W
         if not isinstance(dataset, ArrayWindows):
             raise ValueError("pass the dataset's normalisation stats (only in-memory windows can be measured here)")
         stats = stats_from_windows(dataset)
+    if config.relative_actions and RELATIVE_ACTION not in stats:
+        stats = {**stats, RELATIVE_ACTION: relative_action_stats(dataset, seed)}
     torch.manual_seed(seed)
     model = MODEL_KINDS[kind].from_parts(config, model_extra or {})
     model.set_stats(stats)
     return model
+
+
+def ema_decay_at(step: int, decay: float) -> float:
+    """The EMA's decay after optimiser step ``step`` (1-based): warmed up as ``(1 + step) / (10 + step)``
+    (diffusers' / LeRobot's schedule) so the average forgets the random initialisation; a fixed 0.999 over
+    3,000 steps would still hold 0.999 ** 3000 = 5 % of it."""
+    return min(decay, (1 + step) / (10 + step))
 
 
 def _lr_factor(step: int, config: TrainConfig) -> float:
@@ -229,8 +269,9 @@ def _optimise(model: LearnedModel, dataset: WindowDataset, weights: np.ndarray,
         scheduler.step()
         if ema is not None:
             with torch.no_grad():
+                decay = ema_decay_at(step, config.ema_decay)
                 for shadow, param in zip(ema, model.parameters(), strict=True):
-                    shadow.lerp_(param, 1 - config.ema_decay)
+                    shadow.lerp_(param, 1 - decay)
         interval.append(loss.item())
         if step % config.log_every == 0 or step == config.steps:
             losses.append((step, float(np.mean(interval))))

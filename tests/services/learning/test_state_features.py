@@ -1,0 +1,121 @@
+"""Observation and action representations: gripper-relative object positions, yaw features, relative action
+chunks, state-noise augmentation and which padded chunk steps are trained on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from services.learning import load_checkpoint, train
+from services.learning.config import ModelConfig, relative_position_indices
+from services.learning.encoders import derived_state_features
+from services.learning.features import ACTION, STATE, to_absolute, to_relative
+from services.learning.policy import FlowPolicy, SkillModel
+from tests.services.learning.learning_helpers import (
+    make_windows,
+    observation_of,
+    quick_train_config,
+    small_config,
+)
+
+
+def test_relative_position_indices_find_xyz_runs():
+    names = ("red_x", "red_y", "red_z", "red_qw", "opening", "handle_x", "handle_y", "handle_z", "tape_x", "tape_q")
+    assert relative_position_indices(names) == (0, 5)
+    assert relative_position_indices(("a_x", "b_y", "a_z")) == ()
+
+
+def test_relative_positions_must_fit_the_object_state():
+    with pytest.raises(ValueError, match="relative_positions"):
+        ModelConfig(objects_dim=6, relative_positions=(4,))
+    with pytest.raises(ValueError, match="relative_positions"):
+        ModelConfig(obs_mode="rgb", objects_dim=6, relative_positions=(0,))
+
+
+def test_derived_features_are_object_minus_tcp_and_wrap_free_yaw():
+    config = ModelConfig(objects_dim=6, relative_positions=(0, 3), yaw_features=True, relative_scale=0.1)
+    proprio = torch.zeros(2, 9)
+    proprio[:, :3] = torch.tensor([0.1, -0.1, 0.2])
+    proprio[0, 5], proprio[1, 5] = np.pi - 1e-4, -np.pi + 1e-4  # the same yaw, either side of the wrap
+    objects = torch.tensor([[0.2, -0.1, 0.0, 0.1, 0.1, 0.2]] * 2)
+    features = derived_state_features(config, proprio, objects)
+    assert features.shape == (2, config.derived_state_dim) == (2, 10)
+    np.testing.assert_allclose(features[0, :6], [1.0, 0.0, -2.0, 0.0, 2.0, 0.0], atol=1e-5)
+    np.testing.assert_allclose(features[0, 6:], features[1, 6:], atol=1e-3)  # continuous across +-pi
+
+
+def test_relative_and_absolute_chunks_round_trip_across_the_yaw_wrap():
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.3, 0.3, (3, 16, 7)).astype(np.float32)
+    actions[..., 5] = 3.1
+    proprio = rng.uniform(-0.3, 0.3, (3, 9)).astype(np.float32)
+    proprio[:, 5] = -3.1  # 0.08 rad away from the actions' yaw, the long way round in raw numbers
+    relative = to_relative(actions, proprio)
+    assert np.abs(relative[..., 5]).max() < 0.1
+    np.testing.assert_allclose(relative[..., :3], actions[..., :3] - proprio[:, None, :3], atol=1e-6)
+    np.testing.assert_allclose(to_absolute(relative, proprio), actions, atol=1e-5)
+
+
+def test_relative_action_policy_learns_and_returns_absolute_actions(tmp_path):
+    windows = make_windows(256, seed=3)
+    config = small_config(relative_actions=True, relative_positions=(0, 3), yaw_features=True)
+    result = train(windows, quick_train_config(steps=400, batch_size=64), tmp_path, model_config=config)
+    losses = [loss for _, loss in result.losses]
+    assert losses[-1] < losses[0] / 3
+    policy = result.model
+    errors = [np.abs(policy.sample(observation_of(windows, i))[:, :3] - windows.arrays[ACTION][i, :, :3]).mean()
+              for i in range(16)]
+    # returned as absolute targets that move toward the expert's, not as TCP-relative numbers or a held TCP
+    held = np.abs(windows.arrays[ACTION][:16, :, :3] - windows.arrays[STATE][:16, None, :3]).mean()
+    assert np.mean(errors) < 0.75 * held
+    loaded = load_checkpoint(result.checkpoint_path, kind="policy")
+    obs, noise = observation_of(windows, 0), np.zeros((16, 7), np.float32)
+    np.testing.assert_array_equal(loaded.sample(obs, noise), policy.sample(obs, noise))
+
+
+def test_state_noise_changes_training_but_not_sampling(tmp_path):
+    windows = make_windows(64, seed=1)
+    quiet = train(windows, quick_train_config(steps=20), tmp_path / "a", model_config=small_config()).model
+    noisy = train(windows, quick_train_config(steps=20), tmp_path / "b",
+                  model_config=small_config(state_noise=0.3)).model
+    again = train(windows, quick_train_config(steps=20), tmp_path / "c",
+                  model_config=small_config(state_noise=0.3)).model
+    assert any(not torch.equal(value, noisy.state_dict()[key]) for key, value in quiet.state_dict().items())
+    for key, value in noisy.state_dict().items():
+        assert torch.equal(value, again.state_dict()[key]), key  # reproducible from the seed
+    obs, noise = observation_of(windows, 0), np.zeros((16, 7), np.float32)
+    np.testing.assert_array_equal(noisy.sample(obs, noise), noisy.sample(obs, noise))
+
+
+@pytest.mark.parametrize(("cls", "choice", "supervised"), [
+    (FlowPolicy, None, False), (SkillModel, None, True), (FlowPolicy, True, True), (SkillModel, False, False)])
+def test_padded_steps_are_trained_on_by_skills_and_masked_for_policies(cls, choice, supervised, monkeypatch):
+    windows = make_windows(8, seed=2, pad_last=6)
+    model = cls(small_config(supervise_padding=choice))
+    model.set_stats({k: {"mean": np.zeros(d, np.float32), "std": np.ones(d, np.float32),
+                         "min": -np.ones(d, np.float32), "max": np.ones(d, np.float32)}
+                     for k, d in ((STATE, 9), (ACTION, 7), ("observation.environment_state", 6))})
+    seen = {}
+    original = model.head.loss
+
+    def spy(target, cond, rng, alpha, beta, weights=None):
+        seen["weights"] = weights
+        return original(target, cond, rng, alpha, beta, weights)
+
+    monkeypatch.setattr(model.head, "loss", spy)
+    model.loss(windows.get_batch(np.arange(8)), np.random.default_rng(0))
+    if supervised:
+        assert seen["weights"] is None
+    else:
+        per_step = seen["weights"].view(8, 16, 7)
+        assert bool((per_step[:, -6:] == 0).all()) and bool((per_step[:, :-6] == 1).all())
+
+
+def test_ema_warms_up_and_forgets_the_initialisation():
+    from services.learning.train import ema_decay_at
+
+    assert ema_decay_at(1, 0.999) == pytest.approx(2 / 11)
+    assert ema_decay_at(100_000, 0.999) == 0.999
+    kept = np.prod([ema_decay_at(step, 0.999) for step in range(1, 3001)])  # weight left on the init
+    assert kept < 1e-3 < 0.999 ** 3000
