@@ -1,7 +1,7 @@
 """Pick and place experts: grasp an object from above; carry it and set it down on a support.
 
 Task hooks they use (see ``sim.tasks.base.Task``): ``grasp_yaw``, ``object_half_height``,
-``grasp_height``, ``place_goal`` and ``travel_height``; optionally ``slide_targets``, the objects
+``grasp_height``, ``place_goal`` and ``travel_height``; and ``slide_targets``, the objects
 the pick expert may drag clear of an obstacle (default none: a rigid cube or roll would tip over).
 """
 
@@ -118,7 +118,7 @@ class PickExpert(Expert):
         """Horizontal unit vector from the one pad touching another object toward the other pad; None if
         no single pad does or the target is not one to slide."""
         task, p = self.task, self.task.physics
-        if self.stage.target not in getattr(task, "slide_targets", ()):
+        if self.stage.target not in task.slide_targets:
             return None
         target = task.group[self.stage.target]
         left = right = False

@@ -68,6 +68,9 @@ class Task(ABC):
     graspable: ClassVar[tuple[str, ...]]  # contact groups the gripper may pick up
     # what a closing gripper may be aiming at (a missed grasp next to one is a failure event)
     grasp_targets: ClassVar[tuple[str, ...] | None] = None  # default: graspable
+    # objects the pick expert may slide clear of an obstacle its pad lands on before re-grasping
+    # (a flat, grippy sponge drags; a tape roll would tip over)
+    slide_targets: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self) -> None:
         self.physics: Physics | None = None
