@@ -128,7 +128,10 @@ class ModelConfig(JsonConfig):
     # UMI's relative trajectories) rather than as absolute world targets. The policy still returns absolute
     # actions. "Descend 5 cm", "lift", "hold still" are then the same numbers anywhere on the table, and the
     # yaw target no longer jumps between -pi and pi. Needs proprio and actions laid out as sim.spec's.
-    relative_actions: bool = False
+    # Measured (state config, 3,000 x 256, 20 perturbed starts per skill, success held for c x skill_exec more
+    # actions): Drawer place_tape 0.25 -> 0.60 (25 demos/stage); Stack-3 skills 0.50 / 0.45 / 0.40 / 0.35 ->
+    # 0.65 / 0.65 / 0.75 / 0.35 (100 demos/stage); Drawer BC from 50 demos unchanged (0.25).
+    relative_actions: bool = True
     # Seed of the generator that draws initial noise when sample() gets noise=None.
     noise_seed: int = 0
     # Clip sampled actions to the per-dimension [min, max] of the training actions: the demos were valid
@@ -194,6 +197,8 @@ class ValueModelConfig(ModelConfig):
     """The value model V(o_t, a_{t:t+H-1}): the policy's observation encoder plus an action-chunk encoder,
     conditioning a flow head over [post-chunk proprio, value]."""
 
+    # The value model scores the absolute chunk it is given; it predicts no actions.
+    relative_actions: bool = False
     # Width of each per-step action token before the chunk is flattened into the condition.
     action_token_dim: int = 32
     # Flow samples averaged into one value estimate (the paper's detector uses a few).
@@ -209,6 +214,7 @@ class ValueModelConfig(ModelConfig):
         _require(self.action_token_dim >= 1, f"action_token_dim must be >= 1, got {self.action_token_dim}")
         _require(self.value_samples >= 1, f"value_samples must be >= 1, got {self.value_samples}")
         _require(self.value_scale > 0, f"value_scale must be > 0, got {self.value_scale}")
+        _require(not self.relative_actions, "the value model reads absolute chunks: relative_actions must be False")
 
 
 @dataclass(frozen=True)

@@ -100,10 +100,14 @@ def dataset_fingerprint(dataset: WindowDataset) -> str | None:
 
 
 def stats_from_windows(dataset: ArrayWindows) -> dict[str, dict[str, np.ndarray]]:
-    """Normalisation stats of an in-memory dataset (padded action steps excluded)."""
+    """Normalisation stats of an in-memory dataset (padded action steps excluded), with the TCP-relative
+    chunks' (``RELATIVE_ACTION``) where the windows have both proprio and actions."""
     features = [f for f in (STATE, OBJECTS, ACTION) if f in dataset.arrays]
     mask = {ACTION: dataset.arrays[ACTION_IS_PAD]} if ACTION_IS_PAD in dataset.arrays else None
-    return compute_stats(dataset.arrays, features, mask)
+    stats = compute_stats(dataset.arrays, features, mask)
+    if STATE in dataset.arrays and ACTION in dataset.arrays:
+        stats[RELATIVE_ACTION] = relative_action_stats(dataset)
+    return stats
 
 
 RELATIVE_STATS_WINDOWS = 4096  # windows measured for relative-action stats when they are not in memory

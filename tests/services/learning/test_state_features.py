@@ -12,6 +12,7 @@ from services.learning.config import ModelConfig, relative_position_indices
 from services.learning.encoders import derived_state_features
 from services.learning.features import ACTION, STATE, to_absolute, to_relative
 from services.learning.policy import FlowPolicy, SkillModel
+from services.learning.train import stats_from_windows
 from tests.services.learning.learning_helpers import (
     make_windows,
     observation_of,
@@ -93,9 +94,7 @@ def test_state_noise_changes_training_but_not_sampling(tmp_path):
 def test_padded_steps_are_trained_on_by_skills_and_masked_for_policies(cls, choice, supervised, monkeypatch):
     windows = make_windows(8, seed=2, pad_last=6)
     model = cls(small_config(supervise_padding=choice))
-    model.set_stats({k: {"mean": np.zeros(d, np.float32), "std": np.ones(d, np.float32),
-                         "min": -np.ones(d, np.float32), "max": np.ones(d, np.float32)}
-                     for k, d in ((STATE, 9), (ACTION, 7), ("observation.environment_state", 6))})
+    model.set_stats(stats_from_windows(windows))
     seen = {}
     original = model.head.loss
 
@@ -119,3 +118,14 @@ def test_ema_warms_up_and_forgets_the_initialisation():
     assert ema_decay_at(100_000, 0.999) == 0.999
     kept = np.prod([ema_decay_at(step, 0.999) for step in range(1, 3001)])  # weight left on the init
     assert kept < 1e-3 < 0.999 ** 3000
+
+
+def test_a_config_written_before_the_new_fields_loads_as_it_was_trained():
+    old = small_config().to_dict()
+    for name in ("relative_actions", "supervise_padding", "relative_positions", "relative_scale", "yaw_features",
+                 "state_noise"):
+        old.pop(name)
+    config = ModelConfig.from_dict(old)
+    assert config.relative_actions is False and config.supervise_padding is False
+    assert small_config().relative_actions is True  # today's default for a fresh model
+    assert ModelConfig.from_dict(small_config().to_dict()) == small_config()
