@@ -28,6 +28,7 @@ SWING_HEIGHT = 0.25  # TCP height for the swing: the hanging stick clears everyt
 LEAN = 0.09  # rad the held stick is tilted toward the wall it will rest on
 WALL_GAP = 0.018  # m from the cup's inner wall to the stick's lower end
 ABOVE_RIM = 0.02  # the lower end's clearance over the rim while it is carried in
+STALL_STEPS = 4  # control steps without 1 mm of descent: the foot stands on something
 FLOOR_PRESS = 0.005  # m the commanded lower end goes below the cup's floor (it stops on it)
 LEANING = 1.2  # rad: a stick tilted less than this from vertical is grasped at its upper end
 
@@ -39,6 +40,7 @@ class InsertStickExpert(OrientedExpert):
         super().__init__(*args, **kwargs)
         self._end: int | None = None  # which end (index into ``_ends``) the grasp is planned at
         self._wall: np.ndarray | None = None
+        self._foot_heights: list[float] = []  # the lower end's recent heights while lowering
 
     def _grasped(self) -> bool:
         p = self.task.physics
@@ -85,7 +87,7 @@ class InsertStickExpert(OrientedExpert):
         grasped = self._grasped()
         done = task.stage_done(self.stage)
         if self.phase == "":
-            self.set_phase("retreat" if done else "turn" if grasped else "clear")
+            self.set_phase("retreat" if done else "lift" if grasped else "clear")  # lift: swing clear of the table
         elif self.phase in ("lift", "turn", "carry", "lower") and not grasped:
             self.set_phase("clear")
         elif self.phase == "retreat" and not done and not p.gripper_touching(task.group["stick"]) and \
@@ -141,6 +143,8 @@ class InsertStickExpert(OrientedExpert):
             self.set_orientation(self._hanging_alpha(), 0.0)
             if self.at_goal() and np.linalg.norm((bottom_goal - lower)[:2]) < 0.008:
                 self.set_phase("lower")
+        if self.phase != "lower":
+            self._foot_heights = []
         if self.phase == "lower":
             goal = ee + (bottom_goal - lower)
             goal[:2] += self.noise("release", self.style.fine_noise, 2)
@@ -148,9 +152,12 @@ class InsertStickExpert(OrientedExpert):
             floor = float(task.cup_center()[2])
             goal[2] = min(self.cmd_pos[2], ee[2] + (floor - FLOOR_PRESS - lower[2]))
             self.set_goal(goal, width=0.0, slow=True)
-            g = task.group["stick"]
-            landed = (p.touching(g, task.group["cup"]) or p.touching(g, task.group["ice"])) and self.phase_steps > 2
-            if landed or lower[2] <= floor + 0.004:
+            # stood on the ice, or on drops that will not give way (the foot stopped); a touch of the wall is
+            # not landing (let go there, the foot would rest on drops and slide out)
+            self._foot_heights = (self._foot_heights + [float(lower[2])])[-STALL_STEPS:]
+            stopped = len(self._foot_heights) == STALL_STEPS and self._foot_heights[0] - lower[2] < 0.001
+            landed = p.touching(task.group["stick"], task.group["ice"]) and self.phase_steps > 2
+            if landed or lower[2] <= floor + 0.004 or (stopped and self.phase_steps > STALL_STEPS):
                 self.set_phase("release")
         if self.phase == "release":
             self.set_goal(self.cmd_pos, width=OPEN_WIDTH)
