@@ -56,7 +56,8 @@ class ModelConfig(JsonConfig):
     """Architecture of the flow-matching action-chunk policy (task policy and skills alike)."""
 
     # Fields added after checkpoints were first written, with the behaviour those checkpoints were trained with.
-    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"relative_actions": False, "supervise_padding": False}
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"relative_actions": False, "supervise_padding": False,
+                                                 "yaw_features": False}
 
     # Which observation parts feed the encoder: "state" (proprio + object state MLP), "rgb" (a small
     # CNN per camera + proprio) or "rgb+state" (both). The rgb config never sees privileged object state.
@@ -89,7 +90,7 @@ class ModelConfig(JsonConfig):
     relative_scale: float = 0.1
     # Add sin / cos of the gripper yaw and of twice it (the two-jaw gripper looks the same every half turn) to
     # the state input: the rotation vector's z wraps at +-pi, which a push at yaw pi crosses back and forth.
-    yaw_features: bool = False
+    yaw_features: bool = True
     # Std of Gaussian noise added to the normalised proprio and object-state inputs of training windows
     # (0 disables): the closed-loop policy sees states a little off the demonstrations' and must still act.
     state_noise: float = 0.0
@@ -199,6 +200,8 @@ class ValueModelConfig(ModelConfig):
 
     # The value model scores the absolute chunk it is given; it predicts no actions.
     relative_actions: bool = False
+    # Not measured for the value model (its trigger accuracy was tuned without it): off.
+    yaw_features: bool = False
     # Width of each per-step action token before the chunk is flattened into the condition.
     action_token_dim: int = 32
     # Flow samples averaged into one value estimate (the paper's detector uses a few).

@@ -62,6 +62,7 @@ class TrainJob:
 
 def _fresh_config(job: TrainJob, reader: Any) -> Any:
     from services.learning import ModelConfig, ValueModelConfig
+    from services.learning.config import relative_position_indices
 
     features = reader.features
     cameras = tuple(sorted(k.removeprefix("observation.images.") for k in features
@@ -73,6 +74,9 @@ def _fresh_config(job: TrainJob, reader: Any) -> Any:
         dims["image_size"] = tuple(features[f"observation.images.{cameras[0]}"]["shape"][:2])
     config_cls = ValueModelConfig if job.kind == "value" else ModelConfig
     overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in job.model.items()}
+    if job.kind != "value" and job.model.get("obs_mode", "state") != "rgb":  # objects relative to the gripper
+        dims["relative_positions"] = relative_position_indices(
+            features["observation.environment_state"].get("names") or ())
     return config_cls(**{**dims, **overrides})
 
 

@@ -129,3 +129,21 @@ def test_a_config_written_before_the_new_fields_loads_as_it_was_trained():
     assert config.relative_actions is False and config.supervise_padding is False
     assert small_config().relative_actions is True  # today's default for a fresh model
     assert ModelConfig.from_dict(small_config().to_dict()) == small_config()
+
+
+def test_a_fresh_job_expresses_object_positions_relative_to_the_gripper():
+    from types import SimpleNamespace
+
+    from services.trainer.data import DataPart
+    from services.trainer.jobs import TrainJob, _fresh_config
+
+    names = ["red_x", "red_y", "red_z", "red_qw", "handle_x", "handle_y", "handle_z"]
+    reader = SimpleNamespace(features={"observation.state": {"shape": [9]},
+                                       "observation.environment_state": {"shape": [7], "names": names}})
+    job = TrainJob.__new__(TrainJob)  # the fields only: no dataset on disk for this check
+    for kind, model, expected in (("policy", {}, (0, 4)), ("skill", {}, (0, 4)), ("value", {}, ()),
+                                  ("policy", {"relative_positions": []}, ())):
+        object.__setattr__(job, "kind", kind)
+        object.__setattr__(job, "model", model)
+        object.__setattr__(job, "data", (DataPart("unused"),))
+        assert _fresh_config(job, reader).relative_positions == expected, (kind, model)
