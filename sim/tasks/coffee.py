@@ -64,6 +64,11 @@ LIQUIDS = ("milk", "coffee")
 LIQUID_RGBA = {"milk": "0.97 0.97 0.93 1", "coffee": "0.35 0.2 0.1 1"}
 PITCHER_RGBA = {"milk": "0.55 0.7 0.9 1", "coffee": "0.85 0.45 0.3 1"}
 
+# Collision bits: drops and the stick pass through each other (everything else uses MuJoCo's
+# default 1/1, so both still collide with it): liquid does not hold a stick up, and a stick
+# resting on a layer of frictionless spheres slid and fell across the cup (7 % of add_stick).
+DROP_CONTYPE, DROP_CONAFFINITY = 4, 1 | 4
+STICK_CONTYPE, STICK_CONAFFINITY = 2, 1 | 2
 # ice and stick
 ICE_HALF = 0.012
 ICE_MASS = 0.012
@@ -109,7 +114,7 @@ def _drops_xml(liquid: str) -> str:
     <body name="{liquid}{i}" pos="0 0 0">
       <joint name="{liquid}{i}" type="free"/>
       <geom name="{liquid}{i}" type="sphere" size="{DROP_RADIUS}" mass="{DROP_MASS}" material="{liquid}"
-            condim="1"/>
+            condim="1" contype="{DROP_CONTYPE}" conaffinity="{DROP_CONAFFINITY}"/>
     </body>""" for i in range(DROPS_PER_PITCHER))
 
 
@@ -142,7 +147,8 @@ _STICK_XML = f"""
     <body name="stick" pos="0 0 0.1">
       <freejoint name="stick"/>
       <geom name="stick" type="box" size="{STICK_HALF[0]} {STICK_HALF[1]} {STICK_HALF[2]}" mass="{STICK_MASS}"
-            material="stick" friction="0.8 0.01 0.0005" condim="4"/>
+            material="stick" friction="0.8 0.01 0.0005" condim="4" contype="{STICK_CONTYPE}"
+            conaffinity="{STICK_CONAFFINITY}"/>
     </body>"""
 
 _ASSETS_XML = "".join(
