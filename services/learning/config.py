@@ -255,6 +255,12 @@ class TrainConfig(JsonConfig):
     # Copy a dataset without a get_batch fast path into memory before training when its windows hold no
     # camera images (state windows are small; fetching 256 windows one by one costs as much as a step).
     materialize_state_windows: bool = True
+    # Sampling weight of a window at an episode's last frame (its chunk all padding after the first step: the
+    # final command held) for models that train on padding (skills): a skill demo holds its finished state for
+    # one window, the shooter keeps the skill running for c x skill_exec more actions; a place skill then came
+    # back down and knocked its cube off. Measured on Stack-3 (60 perturbed starts, held): places 0.60 / 0.67
+    # -> 0.82 / 0.88. In-memory (state) windows only.
+    end_weight: float = 8.0
     # Per-source sampling weights (Sirius-style), as (source id, weight) pairs; sources not listed keep 1.0.
     # They multiply the dataset's own per-window weights (a merge's shares), uniform if it has none.
     source_weights: tuple[tuple[int, float], ...] = field(default_factory=tuple)
@@ -269,5 +275,6 @@ class TrainConfig(JsonConfig):
         _require(0.0 <= self.min_lr_ratio <= 1.0, f"min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
         _require(self.grad_clip >= 0, f"grad_clip must be >= 0, got {self.grad_clip}")
         _require(0.0 <= self.ema_decay < 1.0, f"ema_decay must be in [0, 1), got {self.ema_decay}")
+        _require(self.end_weight > 0, f"end_weight must be > 0, got {self.end_weight}")
         for source, weight in self.source_weights:
             _require(weight >= 0, f"source {source} has negative weight {weight}")

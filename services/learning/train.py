@@ -86,6 +86,16 @@ def window_weights(dataset: WindowDataset, config: TrainConfig) -> np.ndarray:
     return weights
 
 
+def end_window_weights(dataset: WindowDataset, end_weight: float) -> np.ndarray:
+    """``end_weight`` for the windows at an episode's last frame (every chunk step after the first padded), 1
+    elsewhere; all ones for datasets whose padding is not in memory."""
+    weights = np.ones(len(dataset))
+    if isinstance(dataset, ArrayWindows) and ACTION_IS_PAD in dataset.arrays and end_weight != 1.0:
+        pad = np.asarray(dataset.arrays[ACTION_IS_PAD], dtype=bool)
+        weights[pad[:, 1:].all(axis=1)] = end_weight
+    return weights
+
+
 def dataset_fingerprint(dataset: WindowDataset) -> str | None:
     """SHA-256 of an in-memory dataset's arrays and tasks; ``None`` for other datasets (pass a hash instead)."""
     if not isinstance(dataset, ArrayWindows):
@@ -215,6 +225,8 @@ def train(dataset: WindowDataset, config: TrainConfig, out_dir: Path | str, *, k
     # Weights before the in-memory copy: they may come from a merge's shares, which the copy does not keep.
     weights = window_weights(dataset, config)
     dataset = _materialized(dataset, config)
+    if getattr(model, "supervises_padding", False):
+        weights = weights * end_window_weights(dataset, config.end_weight)
     model.to(config.device)
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)

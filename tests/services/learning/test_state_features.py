@@ -3,6 +3,8 @@ chunks, state-noise augmentation and which padded chunk steps are trained on."""
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 import torch
@@ -10,7 +12,7 @@ import torch
 from services.learning import load_checkpoint, train
 from services.learning.config import ModelConfig, relative_position_indices
 from services.learning.encoders import derived_state_features
-from services.learning.features import ACTION, STATE, to_absolute, to_relative
+from services.learning.features import ACTION, STATE, ArrayWindows, to_absolute, to_relative
 from services.learning.policy import FlowPolicy, SkillModel
 from services.learning.train import stats_from_windows
 from tests.services.learning.learning_helpers import (
@@ -147,3 +149,27 @@ def test_a_fresh_job_expresses_object_positions_relative_to_the_gripper():
         object.__setattr__(job, "model", model)
         object.__setattr__(job, "data", (DataPart("unused"),))
         assert _fresh_config(job, reader).relative_positions == expected, (kind, model)
+
+
+def test_end_of_episode_windows_are_drawn_more_often_for_skills_only(tmp_path, monkeypatch):
+    train_module = importlib.import_module("services.learning.train")
+    from services.learning.train import end_window_weights
+
+    last = make_windows(4, seed=5, pad_last=15)  # each window an episode's last frame: the final command held
+    middle = make_windows(12, seed=6, pad_last=3)
+    windows = ArrayWindows.concatenate([last, middle])
+    np.testing.assert_array_equal(end_window_weights(windows, 8.0), [8.0] * 4 + [1.0] * 12)
+    np.testing.assert_array_equal(end_window_weights(windows, 1.0), np.ones(16))
+    drawn = []
+
+    class Recording(train_module.WindowSampler):
+        def __init__(self, weights, rng):
+            drawn.append(np.asarray(weights))
+            super().__init__(weights, rng)
+
+    monkeypatch.setattr(train_module, "WindowSampler", Recording)
+    train(windows, quick_train_config(steps=2, end_weight=8.0), tmp_path / "s", kind="skill",
+          model_config=small_config(), model_extra={"skills": {}})
+    train(windows, quick_train_config(steps=2, end_weight=8.0), tmp_path / "p", model_config=small_config())
+    np.testing.assert_array_equal(drawn[0], [8.0] * 4 + [1.0] * 12)  # the skill holds what it finished
+    np.testing.assert_array_equal(drawn[1], np.ones(16))  # a task policy masks padding: uniform
