@@ -7,6 +7,7 @@ done once, here, for training and inference alike.
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar, Self
@@ -40,12 +41,14 @@ class LearnedModel(nn.Module, ABC):
 
     kind: ClassVar[str]
     config_class: ClassVar[type[ModelConfig]] = ModelConfig
+    # What this kind makes of config fields left at None (e.g. ``relative_actions``); fixed in ``self.config``.
+    kind_defaults: ClassVar[dict[str, Any]] = {}
 
     def __init__(self, config: ModelConfig):
         super().__init__()
         if not isinstance(config, self.config_class):
             raise TypeError(f"{type(self).__name__} needs a {self.config_class.__name__}, got {type(config).__name__}")
-        self.config = config
+        self.config = config = self.resolve_config(config)
         dims = {STATE: config.proprio_dim, ACTION: config.action_dim}
         if config.uses_object_state:
             dims[OBJECTS] = config.objects_dim
@@ -61,6 +64,12 @@ class LearnedModel(nn.Module, ABC):
         # Draws initial noise when a caller passes none; seeded from the config so a fresh or freshly
         # loaded model produces the same sequence of samples.
         self.noise_generator = torch.Generator().manual_seed(config.noise_seed)
+
+    @classmethod
+    def resolve_config(cls, config: ModelConfig) -> ModelConfig:
+        """``config`` with the fields it leaves to the model kind (None) set to ``kind_defaults``."""
+        chosen = {k: v for k, v in cls.kind_defaults.items() if getattr(config, k, v) is None}
+        return dataclasses.replace(config, **chosen) if chosen else config
 
     # --- construction hooks used by checkpoints -------------------------------------------------------
 

@@ -90,7 +90,8 @@ class ModelConfig(JsonConfig):
     relative_scale: float = 0.1
     # Add sin / cos of the gripper yaw and of twice it (the two-jaw gripper looks the same every half turn) to
     # the state input: the rotation vector's z wraps at +-pi, which a push at yaw pi crosses back and forth.
-    yaw_features: bool = True
+    # None: the model kind decides (skills yes, task policies no, as for relative_actions).
+    yaw_features: bool | None = None
     # Std of Gaussian noise added to the normalised proprio and object-state inputs of training windows
     # (0 disables): the closed-loop policy sees states a little off the demonstrations' and must still act.
     state_noise: float = 0.0
@@ -131,8 +132,9 @@ class ModelConfig(JsonConfig):
     # yaw target no longer jumps between -pi and pi. Needs proprio and actions laid out as sim.spec's.
     # Measured (state config, 3,000 x 256, 20 perturbed starts per skill, success held for c x skill_exec more
     # actions): Drawer place_tape 0.25 -> 0.60 (25 demos/stage); Stack-3 skills 0.50 / 0.45 / 0.40 / 0.35 ->
-    # 0.65 / 0.65 / 0.75 / 0.35 (100 demos/stage); Drawer BC from 50 demos unchanged (0.25).
-    relative_actions: bool = True
+    # 0.65 / 0.65 / 0.75 / 0.35 (100 demos/stage). None: the model kind decides -- skills yes; task policies no
+    # (Drawer BC from 50 demos: 0.20-0.25 relative, 0.20-0.50 absolute; Stack-3 0 either way).
+    relative_actions: bool | None = None
     # Seed of the generator that draws initial noise when sample() gets noise=None.
     noise_seed: int = 0
     # Clip sampled actions to the per-dimension [min, max] of the training actions: the demos were valid

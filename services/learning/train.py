@@ -146,7 +146,7 @@ def _build_fresh(kind: str, config: ModelConfig, stats: Stats | None, dataset: W
     if kind not in MODEL_KINDS:
         raise ValueError(f"unknown model kind {kind!r} (known: {sorted(MODEL_KINDS)})")
     encoder = resolve_text_encoder(config.text_encoder, config.text_dim)
-    config = dataclasses.replace(config, text_encoder=encoder)
+    config = MODEL_KINDS[kind].resolve_config(dataclasses.replace(config, text_encoder=encoder))
     if stats is None:
         if not isinstance(dataset, ArrayWindows):
             raise ValueError("pass the dataset's normalisation stats (only in-memory windows can be measured here)")

@@ -74,7 +74,7 @@ def _fresh_config(job: TrainJob, reader: Any) -> Any:
         dims["image_size"] = tuple(features[f"observation.images.{cameras[0]}"]["shape"][:2])
     config_cls = ValueModelConfig if job.kind == "value" else ModelConfig
     overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in job.model.items()}
-    if job.kind != "value" and job.model.get("obs_mode", "state") != "rgb":  # objects relative to the gripper
+    if job.kind == "skill" and job.model.get("obs_mode", "state") != "rgb":  # objects relative to the gripper
         dims["relative_positions"] = relative_position_indices(
             features["observation.environment_state"].get("names") or ())
     return config_cls(**{**dims, **overrides})

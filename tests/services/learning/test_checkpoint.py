@@ -44,8 +44,7 @@ def test_metadata_records_provenance(trained):
     assert meta["dataset"] == {"ids": ["d0"], "hash": "abc123"}
     assert meta["step"] == 20 and meta["losses"] == [list(pair) for pair in result.losses]
     assert meta["model_config"]["obs_mode"] == "state" and meta["train_config"]["steps"] == 20
-    assert set(meta["normalization"]) == {"observation.state", "observation.environment_state", "action",
-                                          "action.relative"}
+    assert set(meta["normalization"]) == {"observation.state", "observation.environment_state", "action"}
     assert meta["created_at"].endswith("+00:00")
 
 

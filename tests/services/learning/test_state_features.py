@@ -129,7 +129,10 @@ def test_a_config_written_before_the_new_fields_loads_as_it_was_trained():
         old.pop(name)
     config = ModelConfig.from_dict(old)
     assert config.relative_actions is False and config.supervise_padding is False
-    assert small_config().relative_actions is True  # today's default for a fresh model
+    # today's defaults leave it to the kind: skills predict relative chunks with yaw features, task policies not
+    assert small_config().relative_actions is None
+    assert SkillModel(small_config()).config.relative_actions and SkillModel(small_config()).config.yaw_features
+    assert not FlowPolicy(small_config()).config.relative_actions and not FlowPolicy(small_config()).config.yaw_features
     assert ModelConfig.from_dict(small_config().to_dict()) == small_config()
 
 
@@ -143,8 +146,8 @@ def test_a_fresh_job_expresses_object_positions_relative_to_the_gripper():
     reader = SimpleNamespace(features={"observation.state": {"shape": [9]},
                                        "observation.environment_state": {"shape": [7], "names": names}})
     job = TrainJob.__new__(TrainJob)  # the fields only: no dataset on disk for this check
-    for kind, model, expected in (("policy", {}, (0, 4)), ("skill", {}, (0, 4)), ("value", {}, ()),
-                                  ("policy", {"relative_positions": []}, ())):
+    for kind, model, expected in (("policy", {}, ()), ("skill", {}, (0, 4)), ("value", {}, ()),
+                                  ("skill", {"relative_positions": []}, ())):
         object.__setattr__(job, "kind", kind)
         object.__setattr__(job, "model", model)
         object.__setattr__(job, "data", (DataPart("unused"),))
