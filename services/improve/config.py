@@ -27,9 +27,9 @@ class ImproveConfig:
     demos: int = 0  # expert task demos in D_0 (0: the task's default)
     # Expert skill demos per stage, from perturbed / failure starts. Measured (state config, 3,000 x 256, 20
     # perturbed starts): Stack-3 picks succeed 0.40 / 0.50 with 50 per stage, 0.70 / 0.75 with 100; Drawer
-    # place_tape 0.60 with 25, 0.85 with 100. Cost: recording, 0.45 s per demo in a Drawer run (34 s for 75),
-    # 0.8-1.0 s with this CPU fully contended, so 100 per stage takes ~2.3-6 min on a 3-4-stage task; the
-    # skills' training time is set by skill_steps, not by the number of demos.
+    # place_tape 0.60 with 25, 0.85 with 100. Cost: recording 100 per stage took 75 s (Drawer, 300 demos) and
+    # 65 s (Stack-3, 400) on a quiet machine here, ~5 min with this CPU fully contended; the skills' training
+    # time is set by skill_steps, not by the number of demos.
     skill_demos: int = 100
     labelled_rollouts: int = 30  # initial-policy rollouts labelled from ground truth for the value model
     rollouts: int = 20  # shooting rollouts per round
