@@ -32,13 +32,20 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _yes_no(text: str) -> bool:
+    if text.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a boolean (true / false)")
+    return text.lower() in ("1", "true", "yes", "on")
+
+
 def _parse(argv: list[str]) -> tuple[ImproveConfig, argparse.Namespace]:
     parser = argparse.ArgumentParser(prog="skillshot improve", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a short run (2 rounds, small data, few steps)")
     parser.add_argument("--connect", help="use the running stack behind this router instead of starting one")
     parser.add_argument("--run-id", default=RUN_ID, help="run id of the stack (with --connect)")
     for f in dataclasses.fields(ImproveConfig):
-        parser.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=None)
+        kind = _yes_no if isinstance(f.default, bool) else type(f.default)
+        parser.add_argument("--" + f.name.replace("_", "-"), type=kind, default=None)
     args = parser.parse_args(argv)
     values = {**(QUICK if args.quick else {})}
     values.update({f.name: getattr(args, f.name) for f in dataclasses.fields(ImproveConfig)

@@ -41,6 +41,8 @@ class ImproveConfig:
     finetune_lr: float = 1e-3  # a fine-tune's learning rate: below a fresh model's, it adjusts, not relearns
     batch_size: int = 256
     obs_mode: str = "state"  # "state" (object poses: a documented robomimic-style stand-in) or "rgb"
+    # the task policy in the skills' representation (TCP-relative chunks, gripper-relative objects, yaw sin/cos)
+    policy_relative: bool = False
     judge: str = "sim-truth"  # judge backend
     seed: int = 0  # training seed; seed ranges of data are fixed (SEED_BASE)
     port: int = 0  # router port of the stack this run starts (0: pick a free one)

@@ -146,8 +146,9 @@ class Experiment:
         library = self._timed("skill_demos", lambda: {"path": str(self._path("skills")), "skills": initial.skill_demos(
             cfg.task, self._path("skills"), cfg.skill_demos, cfg.seeds("skill_demos", 1)[0], self.cameras)})["skills"]
         model = {"obs_mode": cfg.obs_mode}
+        policy_model = {**model, "relative_actions": True, "yaw_features": True} if cfg.policy_relative else model
         policy = self._timed("policy0", lambda: self._train(TrainJob(
-            kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=model,
+            kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=policy_model,
             train=self._training(cfg.policy_steps))))
         skills = self._timed("skills", lambda: self._train(TrainJob(
             kind="skill", data=(DataPart(str(self._path("skills"))),), out=str(self.root / "checkpoints"),

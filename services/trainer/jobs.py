@@ -74,7 +74,9 @@ def _fresh_config(job: TrainJob, reader: Any) -> Any:
         dims["image_size"] = tuple(features[f"observation.images.{cameras[0]}"]["shape"][:2])
     config_cls = ValueModelConfig if job.kind == "value" else ModelConfig
     overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in job.model.items()}
-    if job.kind == "skill" and job.model.get("obs_mode", "state") != "rgb":  # objects relative to the gripper
+    # objects relative to the gripper: skills by default, and any model asked for TCP-relative chunks
+    relative = job.kind == "skill" if job.model.get("relative_actions") is None else job.model["relative_actions"]
+    if relative and job.model.get("obs_mode", "state") != "rgb":
         dims["relative_positions"] = relative_position_indices(
             features["observation.environment_state"].get("names") or ())
     return config_cls(**{**dims, **overrides})

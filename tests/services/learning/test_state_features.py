@@ -147,7 +147,9 @@ def test_a_fresh_job_expresses_object_positions_relative_to_the_gripper():
                                        "observation.environment_state": {"shape": [7], "names": names}})
     job = TrainJob.__new__(TrainJob)  # the fields only: no dataset on disk for this check
     for kind, model, expected in (("policy", {}, ()), ("skill", {}, (0, 4)), ("value", {}, ()),
-                                  ("skill", {"relative_positions": []}, ())):
+                                  ("skill", {"relative_positions": []}, ()),
+                                  ("policy", {"relative_actions": True}, (0, 4)),  # the skills' representation
+                                  ("skill", {"relative_actions": False}, ())):
         object.__setattr__(job, "kind", kind)
         object.__setattr__(job, "model", model)
         object.__setattr__(job, "data", (DataPart("unused"),))
