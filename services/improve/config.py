@@ -41,8 +41,10 @@ class ImproveConfig:
     finetune_lr: float = 1e-3  # a fine-tune's learning rate: below a fresh model's, it adjusts, not relearns
     batch_size: int = 256
     obs_mode: str = "state"  # "state" (object poses: a documented robomimic-style stand-in) or "rgb"
-    # the task policy in the skills' representation (TCP-relative chunks, gripper-relative objects, yaw sin/cos)
-    policy_relative: bool = False
+    # The task policy in the skills' representation (TCP-relative chunks, gripper-relative objects, yaw
+    # sin/cos). Drawer, default run: unaided 0.00 -> 0.35 over 4 rounds with it, 0.10 -> 0.20 without
+    # (docs/results): an absolute-target policy does not learn from its retained repairs.
+    policy_relative: bool = True
     judge: str = "sim-truth"  # judge backend
     seed: int = 0  # training seed; seed ranges of data are fixed (SEED_BASE)
     port: int = 0  # router port of the stack this run starts (0: pick a free one)

@@ -8,7 +8,7 @@ from services.improve.cli import _parse
 def test_boolean_flags_parse_true_and_false():
     assert _parse(["--task", "drawer", "--policy-relative", "true"])[0].policy_relative is True
     assert _parse(["--task", "drawer", "--policy-relative", "false"])[0].policy_relative is False
-    assert _parse(["--task", "drawer"])[0].policy_relative is False
+    assert _parse(["--task", "drawer"])[0].policy_relative is True  # the default
 
 
 def test_a_non_boolean_is_refused(capsys):
