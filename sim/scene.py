@@ -37,6 +37,21 @@ GRIPPER_HOME = (0.0, 0.0, 0.25)
 SHADOW_MAP_SIZE = 512
 
 
+def free_box_xml(name: str, half: float | tuple[float, float, float], mass: float, attrs: str,
+                 pos: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> str:
+    """A free-floating box body whose one geom shares its name (cubes, blocks, ice, the stirring stick).
+
+    ``half``: one half-size for a cube or three; ``attrs``: the geom's other attributes (material or rgba,
+    friction, condim, collision bits). Tasks place the body on reset, so ``pos`` only seeds the model.
+    """
+    hx, hy, hz = (half, half, half) if isinstance(half, int | float) else half
+    return f"""
+    <body name="{name}" pos="{pos[0]} {pos[1]} {pos[2]}">
+      <freejoint name="{name}"/>
+      <geom name="{name}" type="box" size="{hx} {hy} {hz}" mass="{mass}" {attrs}/>
+    </body>"""
+
+
 def _finger_xml(side: str, sign: int) -> str:
     """One finger: a slide joint opening along ``sign`` * x, a link and a high-friction pad."""
     px, py, pz = PAD_HALF

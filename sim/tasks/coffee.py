@@ -23,6 +23,7 @@ import numpy as np
 
 from sim import geometry
 from sim.physics import GRIPPER_BODY_GROUP, LEFT_PAD_GROUP, RIGHT_PAD_GROUP, Physics
+from sim.scene import free_box_xml
 from sim.tasks.base import MIN_GRASP_HEIGHT, Stage, Task, failure_event
 
 CONTROL_HZ = 10.0
@@ -136,20 +137,12 @@ def _cup_xml() -> str:
     </body>"""
 
 
-_ICE_XML = f"""
-    <body name="ice" pos="0 0 {ICE_HALF}">
-      <freejoint name="ice"/>
-      <geom name="ice" type="box" size="{ICE_HALF} {ICE_HALF} {ICE_HALF}" mass="{ICE_MASS}" material="ice"
-            friction="0.5 0.01 0.0005" condim="4"/>
-    </body>"""
+_ICE_XML = free_box_xml("ice", ICE_HALF, ICE_MASS, 'material="ice" friction="0.5 0.01 0.0005" condim="4"',
+                        pos=(0.0, 0.0, ICE_HALF))
 
-_STICK_XML = f"""
-    <body name="stick" pos="0 0 0.1">
-      <freejoint name="stick"/>
-      <geom name="stick" type="box" size="{STICK_HALF[0]} {STICK_HALF[1]} {STICK_HALF[2]}" mass="{STICK_MASS}"
-            material="stick" friction="0.8 0.01 0.0005" condim="4" contype="{STICK_CONTYPE}"
-            conaffinity="{STICK_CONAFFINITY}"/>
-    </body>"""
+_STICK_XML = free_box_xml("stick", STICK_HALF, STICK_MASS,
+                          f'material="stick" friction="0.8 0.01 0.0005" condim="4" contype="{STICK_CONTYPE}" '
+                          f'conaffinity="{STICK_CONAFFINITY}"', pos=(0.0, 0.0, 0.1))
 
 _ASSETS_XML = "".join(
     f'<material name="{liquid}" rgba="{LIQUID_RGBA[liquid]}"/><material name="{liquid}_pitcher" '

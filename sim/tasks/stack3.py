@@ -8,6 +8,7 @@ import numpy as np
 
 from sim import geometry
 from sim.physics import Physics
+from sim.scene import free_box_xml
 from sim.tasks.base import Stage, Task, failure_event
 
 CUBE_HALF = 0.025  # metres; 5 cm cubes fit the 8 cm gripper opening
@@ -24,13 +25,8 @@ TRAVEL_HEIGHT = 0.18  # TCP height that carries a cube over a two-cube tower  # 
 
 
 def _cube_xml(name: str) -> str:
-    h = CUBE_HALF
-    return f"""
-    <body name="{name}" pos="0 0 {h}">
-      <freejoint name="{name}"/>
-      <geom name="{name}" type="box" size="{h} {h} {h}" mass="{CUBE_MASS}" rgba="{CUBE_RGBA[name]}"
-            friction="{CUBE_FRICTION}" condim="4"/>
-    </body>"""
+    return free_box_xml(name, CUBE_HALF, CUBE_MASS, f'rgba="{CUBE_RGBA[name]}" friction="{CUBE_FRICTION}" condim="4"',
+                        pos=(0.0, 0.0, CUBE_HALF))
 
 
 class Stack3(Task):

@@ -26,6 +26,7 @@ import numpy as np
 
 from sim import geometry
 from sim.physics import WORLD_GROUP, Physics
+from sim.scene import free_box_xml
 from sim.tasks.base import LIFT_CLEARANCE, MIN_GRASP_HEIGHT, MISSED_GRASP_WIDTH, Stage, Task, failure_event
 
 # --- the broom, in its own frame (origin: middle of the grip; x: sweep direction; z: up)
@@ -120,13 +121,9 @@ def _broom_xml() -> str:
 
 
 def _block_xml(i: int) -> str:
-    h = BLOCK_HALF
-    return f"""
-    <body name="block{i}" pos="0 {0.05 * i} {h}">
-      <freejoint name="block{i}"/>
-      <geom name="block{i}" type="box" size="{h} {h} {h}" mass="{BLOCK_MASS}" rgba="{BLOCK_RGBA[i]}"
-            friction="{BLOCK_FRICTION}" priority="{BROOM_PRIORITY}" condim="4"/>
-    </body>"""
+    return free_box_xml(f"block{i}", BLOCK_HALF, BLOCK_MASS,
+                        f'rgba="{BLOCK_RGBA[i]}" friction="{BLOCK_FRICTION}" priority="{BROOM_PRIORITY}" condim="4"',
+                        pos=(0.0, 0.05 * i, BLOCK_HALF))
 
 
 def _hook_xml() -> str:
