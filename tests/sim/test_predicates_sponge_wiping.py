@@ -38,11 +38,17 @@ def test_fresh_scene_is_dirty_and_nothing_is_done(env):
     assert env.privileged_state()["stage_predicates"] == [False, False, False]
 
 
-def test_resting_sponge_wipes_the_markers_under_it_only(env):
+def _sponge_resting_in_bowl(env) -> np.ndarray:
+    """Reset (seed 0), drop the sponge onto the bowl's floor, let it settle; the bowl's centre."""
     env.reset(seed=0)
     bowl = env.task.bowl_center()
     _sponge_at(env, bowl[:2], lift=bowl[2])
     _park(env, 4)
+    return bowl
+
+
+def test_resting_sponge_wipes_the_markers_under_it_only(env):
+    _sponge_resting_in_bowl(env)
     fraction = env.task.wiped_fraction()
     assert 0.0 < fraction < WIPE_FRACTION  # the footprint covers some markers, not the whole floor
     assert env.task.objects_state()[-1] == pytest.approx(fraction)
@@ -57,10 +63,7 @@ def test_sponge_above_the_bowl_wipes_nothing(env):
 
 
 def test_wiped_markers_survive_snapshot_and_restore(env):
-    env.reset(seed=0)
-    bowl = env.task.bowl_center()
-    _sponge_at(env, bowl[:2], lift=bowl[2])
-    _park(env, 4)
+    bowl = _sponge_resting_in_bowl(env)
     snap, fraction = env.snapshot(), env.task.wiped_fraction()
     env.reset(seed=5)
     env.restore(snap)
