@@ -28,8 +28,6 @@ from shared.bus import Bus, BusConfig
 from shared.errors import BusError
 from shared.messages import Command, Reply
 
-EVAL_SEED_BASE = 900_000  # = services.improve.config.SEED_BASE["eval"]: the same scenes improve scores
-
 
 def _seed_list(text: str) -> list[int]:
     """``"0-3,7"`` -> ``[0, 1, 2, 3, 7]``."""
@@ -124,10 +122,10 @@ def eval_main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if bool(args.checkpoint) == bool(args.connect):
         parser.error("give exactly one of --checkpoint (in-process) or --connect (a running stack)")
-    from services.improve.config import TASK_DEFAULTS
+    from services.improve.config import SEED_BASE, TASK_DEFAULTS
 
     n = args.episodes or TASK_DEFAULTS.get(args.task, {}).get("eval_episodes", 20)
-    seeds = args.seeds or list(range(EVAL_SEED_BASE, EVAL_SEED_BASE + n))
+    seeds = args.seeds or list(range(SEED_BASE["eval"], SEED_BASE["eval"] + n))  # the scenes improve scores
     try:
         evaluation, label = (_eval_local if args.checkpoint else _eval_remote)(args, seeds)
     except (BusError, ValueError, OSError) as exc:
