@@ -1,0 +1,105 @@
+"""Skill repairs from the task policy's own failure states, against the scripted expert from the same states.
+
+``python bench/repair_gap.py RUN_DIR [--rollouts 12] [--policy CHECKPOINT]``
+
+``RUN_DIR`` is the output of a ``skillshot improve`` run (its ``state.json`` names the checkpoints).
+The shooting loop runs in this process (sim-truth judge, the run's policy, skill library and frozen value
+model, the shooter's parameters). At every skill trial the sim is snapshotted and the stage's scripted
+expert is given the same state and the same M actions; then the snapshot is restored and the trial goes
+on as it would. Per skill, the table shows how often the learned skill repaired its stage (the judge
+accepted), how often the expert did from the very same states, and how many actions the skill ran before
+the judge was asked (M = 100 when the value model never gave c consecutive non-negative checks).
+
+A large gap says the skills, not the loop or the judge, limit what the loop can retain: the states the
+policy fails in are outside what the skills learned from their perturbed starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+SEED_BASE = 300_000  # the collection seeds of round 0 (services.improve.config.SEED_BASE["collect"])
+
+
+def expert_repairs(env, stage: int, budget: int) -> bool:
+    """Whether the stage's expert achieves ``stage`` from the current state within ``budget`` actions."""
+    from sim.experts.compose import make_stage_expert
+
+    expert = make_stage_expert(env.task, stage, np.random.default_rng(0))
+    for _ in range(budget):
+        env.step(np.clip(expert.act(), env.action_space.low, env.action_space.high))
+        if env.monitor.predicates[stage]:
+            return True
+    return False
+
+
+def main(argv: list[str] | None = None) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from services.judge.backends.sim_truth import SimTruthJudge
+    from services.learning import SkillLibrary, load_checkpoint
+    from services.shooter.loop import ShootingLoop, ShootingParams
+    from services.sim.robot import SimRobot
+    from sim.env import Env
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--rollouts", type=int, default=12)
+    parser.add_argument("--policy", help="policy checkpoint (default: the run's initial policy)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    phases = json.loads((args.run_dir / "state.json").read_text())["phases"]
+    task = _task_from_data(phases["demos"]["path"])
+    env = Env(task, cameras=())
+    robot = SimRobot("r0", env)
+    params = ShootingParams(consecutive_ok=int(getattr(env.task, "shooter_consecutive_ok", 8)), audit=True)
+    trials: dict[str, list[tuple[bool, bool, int]]] = defaultdict(list)
+    pending: dict[str, object] = {}
+
+    def on_event(kind: str, _episode: int, step: int, data: dict) -> None:
+        if kind == "skill_start":
+            snapshot = env.snapshot()
+            pending.update(expert=expert_repairs(env, data["stage"], params.max_skill_actions), step=step)
+            env.restore(snapshot)
+        elif kind == "verify":
+            trials[data["skill"]].append((bool(data["accepted"]), bool(pending["expert"]), step - int(pending["step"])))
+
+    loop = ShootingLoop(robot, load_checkpoint(args.policy or phases["policy0"]["path"], kind="policy"),
+                        load_checkpoint(phases["value"]["path"], kind="value"),
+                        SkillLibrary(load_checkpoint(phases["skills"]["path"], kind="skill")),
+                        SimTruthJudge(lambda _robot_id: robot.state()), params, on_event,
+                        env.task.instruction, [s.name for s in env.task.stages])
+    statuses: dict[str, int] = defaultdict(int)
+    for seed in tqdm(range(SEED_BASE, SEED_BASE + args.rollouts), desc=f"{task} shooting rollouts", unit="ep"):
+        statuses[loop.run(seed).status] += 1
+    env.close()
+    print(f"\n## Skill repairs from the policy's own states vs the expert from the same states ({task}, "
+          f"{args.rollouts} shooting rollouts: " + ", ".join(f"{n} {s}" for s, n in sorted(statuses.items())) + ")\n")
+    print("| skill | trials | skill repaired | expert repaired (same states) | actions before verify (median) |")
+    print("|---|---:|---:|---:|---:|")
+    for skill, rows in trials.items():
+        ok, expert, actions = (np.array(column) for column in zip(*rows, strict=True))
+        print(f"| {skill} | {len(rows)} | {ok.mean():.2f} | {expert.mean():.2f} | {int(np.median(actions))} |")
+    return 0
+
+
+def _task_from_data(dataset: str) -> str:
+    """The sim task a run's expert demos D_0 were recorded on."""
+    from shared.dataset import DatasetReader
+
+    return DatasetReader(dataset).episodes[0]["meta"]["task_name"]
+
+
+if __name__ == "__main__":
+    sys.exit(main())
