@@ -10,6 +10,14 @@ Typical use::
     chunk = policy.sample({**obs, "instruction": "stack the cubes"}, noise=None)   # float32 [16, 7]
 """
 
+import os
+
+# Before torch loads its OpenMP runtime: threads that sleep instead of spinning while they wait. Measured on
+# the 2-core machine (600 training steps, 2 threads): 12.6 s alone either way; beside a busy process 25.2 s
+# spinning vs 15.9 s passive; two trainings at once 255 s each spinning vs 16.7 s passive. A user's own
+# setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from services.learning.checkpoint import CheckpointError, CheckpointInfo, load_checkpoint, save_checkpoint
 from services.learning.config import ModelConfig, TrainConfig, ValueModelConfig
 from services.learning.features import ArrayWindows, ObservationSpec, SpecMismatch, observation_to_features

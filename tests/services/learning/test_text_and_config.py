@@ -87,3 +87,14 @@ def test_unloadable_sentence_model_falls_back_to_hashed_and_says_so(tmp_path, mo
                        model_config=small_config(text_encoder="minilm"))
     # The checkpoint records the encoder it was really trained with, so it is served with that one.
     assert load_checkpoint(result.checkpoint_path).config.text_encoder == "hashed"
+
+
+@pytest.mark.parametrize("preset, expected", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
+def test_torch_threads_sleep_while_waiting_unless_the_user_says_otherwise(preset, expected):
+    """Spinning OpenMP threads made two 2-thread trainings on 2 cores ~15x slower than sleeping ones."""
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if preset is not None:
+        env["OMP_WAIT_POLICY"] = preset
+    out = subprocess.run([sys.executable, "-c", "import os, services.learning, torch; print(os.environ['OMP_WAIT_POLICY'])"],
+                         env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == expected
