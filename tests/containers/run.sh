@@ -162,7 +162,9 @@ trap 'exit 130' INT TERM
 
 install_tools() {
     local missing=()
-    for pkg in podman runc debootstrap netavark aardvark-dns python3-venv; do
+    # netavark sets up the bridge network with iptables, which a minimal Debian does not have
+    # ("netavark: No such file or directory" on the first container run)
+    for pkg in podman runc debootstrap netavark aardvark-dns iptables python3-venv; do
         dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg")
     done
     if [ ${#missing[@]} -gt 0 ]; then
