@@ -58,27 +58,33 @@ def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, d
                                             "seeds": cfg.seeds("collect", rollouts, 0)}
 
 
-def _in_process_rate(task: str, mode: str, state: dict, cfg: dict) -> float:
-    """The round's rollouts again, every component a local object: executed actions per second."""
+def local_loop(env, phases: dict, params, emit, policy_path: str | None = None):
+    """The shooting loop of a run's checkpoints (``state.json`` phases) on ``env``, every component a local
+    object in place of its bus client (the same interfaces), the sim-truth judge reading ``env``."""
     import torch
 
     from services.judge.backends.sim_truth import SimTruthJudge
     from services.learning import SkillLibrary, load_checkpoint
-    from services.shooter.loop import ShootingLoop, ShootingParams
+    from services.shooter.loop import ShootingLoop
     from services.sim.robot import SimRobot
-    from sim.env import Env
 
     torch.set_num_threads(1)  # as the model servers run (services.serving.server, torch_threads=1)
-    phases = state["phases"]
-    policy = load_checkpoint(phases["policy0"]["path"], kind="policy")
-    skills = SkillLibrary(load_checkpoint(phases["skills"]["path"], kind="skill"))
-    critic = load_checkpoint(phases["value"]["path"], kind="value")
-    env = Env(task, cameras=() if mode == "state" else ("front", "wrist"))
     robot = SimRobot("r0", env)
-    judge = SimTruthJudge(lambda robot_id: robot.state())
-    params = ShootingParams(consecutive_ok=cfg["consecutive_ok"], complete_check_every=2, audit=True)
-    loop = ShootingLoop(robot, policy, critic, skills, judge, params, lambda *event: None,
+    return ShootingLoop(robot, load_checkpoint(policy_path or phases["policy0"]["path"], kind="policy"),
+                        load_checkpoint(phases["value"]["path"], kind="value"),
+                        SkillLibrary(load_checkpoint(phases["skills"]["path"], kind="skill")),
+                        SimTruthJudge(lambda _robot_id: robot.state()), params, emit,
                         env.task.instruction, [s.name for s in env.task.stages])
+
+
+def _in_process_rate(task: str, mode: str, state: dict, cfg: dict) -> float:
+    """The round's rollouts again, every component a local object: executed actions per second."""
+    from services.shooter.loop import ShootingParams
+    from sim.env import Env
+
+    env = Env(task, cameras=() if mode == "state" else ("front", "wrist"))
+    params = ShootingParams(consecutive_ok=cfg["consecutive_ok"], complete_check_every=2, audit=True)
+    loop = local_loop(env, state["phases"], params, lambda *event: None)
     steps, started = 0, time.monotonic()
     try:
         for seed in cfg["seeds"]:

@@ -28,8 +28,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-SEED_BASE = 300_000  # the collection seeds of round 0 (services.improve.config.SEED_BASE["collect"])
-
 
 def expert_repairs(env, stage: int, budget: int) -> bool:
     """Whether the stage's expert achieves ``stage`` from the current state within ``budget`` actions."""
@@ -44,13 +42,11 @@ def expert_repairs(env, stage: int, budget: int) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import torch
     from tqdm import tqdm
 
-    from services.judge.backends.sim_truth import SimTruthJudge
-    from services.learning import SkillLibrary, load_checkpoint
-    from services.shooter.loop import ShootingLoop, ShootingParams
-    from services.sim.robot import SimRobot
+    from bench.improve import local_loop
+    from services.improve.config import SEED_BASE
+    from services.shooter.loop import ShootingParams
     from sim.env import Env
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -58,12 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rollouts", type=int, default=12)
     parser.add_argument("--policy", help="policy checkpoint (default: the run's initial policy)")
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
     phases = json.loads((args.run_dir / "state.json").read_text())["phases"]
     task = _task_from_data(phases["demos"]["path"])
     env = Env(task, cameras=())
-    robot = SimRobot("r0", env)
-    params = ShootingParams(consecutive_ok=int(getattr(env.task, "shooter_consecutive_ok", 8)), audit=True)
+    params = ShootingParams(consecutive_ok=env.task.shooter_consecutive_ok, audit=True)
     trials: dict[str, list[tuple[bool, bool, int]]] = defaultdict(list)
     pending: dict[str, object] = {}
 
@@ -75,13 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         elif kind == "verify":
             trials[data["skill"]].append((bool(data["accepted"]), bool(pending["expert"]), step - int(pending["step"])))
 
-    loop = ShootingLoop(robot, load_checkpoint(args.policy or phases["policy0"]["path"], kind="policy"),
-                        load_checkpoint(phases["value"]["path"], kind="value"),
-                        SkillLibrary(load_checkpoint(phases["skills"]["path"], kind="skill")),
-                        SimTruthJudge(lambda _robot_id: robot.state()), params, on_event,
-                        env.task.instruction, [s.name for s in env.task.stages])
+    loop = local_loop(env, phases, params, on_event, policy_path=args.policy)
     statuses: dict[str, int] = defaultdict(int)
-    for seed in tqdm(range(SEED_BASE, SEED_BASE + args.rollouts), desc=f"{task} shooting rollouts", unit="ep"):
+    first = SEED_BASE["collect"]  # round 0's collection seeds
+    for seed in tqdm(range(first, first + args.rollouts), desc=f"{task} shooting rollouts", unit="ep"):
         statuses[loop.run(seed).status] += 1
     env.close()
     print(f"\n## Skill repairs from the policy's own states vs the expert from the same states ({task}, "

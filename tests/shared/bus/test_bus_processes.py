@@ -92,7 +92,7 @@ def test_slow_server_times_out_with_a_clear_error(bus, transport):
 def test_ctrl_c_interrupts_a_long_query_at_once(bus):
     """A long call (a training phase) from the main thread: SIGINT is not held up until the reply."""
     client = policy_client(bus, timeout=60.0)
-    assert client.call(request()).checkpoint == "c1"  # the interruptible path still returns replies
+    assert client.call(request()).checkpoint == "c1"  # a long-timeout client still returns replies
     with pytest.raises(ServiceUnavailable):  # ...and raises the call's own errors
         bus.client(bus.keys.value("stack3"), ActionChunk, "value", timeout=60.0).call(request())
     timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
