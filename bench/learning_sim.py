@@ -2,7 +2,7 @@
 
 * Policy chunk latency through the policy server (a separate process), beside in-process, batch 1
   and 8 concurrent clients.
-* Success of BC task policies from 10 / 25 / 50 expert demos (20 evaluation rollouts each), each
+* Success of BC task policies from 10 to 400 expert demos (20 evaluation rollouts each), each
   skill's success from perturbed starts (20 each), and the value model's trigger accuracy on
   held-out labelled rollouts — the numbers that pick initial policies imperfect like the paper's.
 """
@@ -34,6 +34,7 @@ from sim.env import Env
 from sim.experts.perturb import make_stage_start
 
 EVAL_SEEDS = list(range(900_000, 900_020))
+DEMO_COUNTS = (10, 25, 50, 100, 200, 400)  # D_0 sizes of the BC rows (the paper's policies start from tens)
 SKILL_LIMIT = 100  # M
 HOLD_NOTE = "(+ c x skill_exec actions)"
 
@@ -134,12 +135,14 @@ def sim_rows(root: Path, steps: int) -> list[str]:
     lines = ["| task | what | N | success [95% CI] | progress |", "|---|---|---|---|---|"]
     for task in ("stack3", "drawer"):
         base = root / task
-        d0 = base / "d0"
+        d0 = base / f"d0-{max(DEMO_COUNTS)}"
         if not (d0 / "meta" / "info.json").exists():
-            demos.main(["--task", task, "--n", "50", "--out", str(d0), "--cameras", "none"])
+            demos.main(["--task", task, "--n", str(max(DEMO_COUNTS)), "--out", str(d0), "--cameras", "none"])
         policies = {}
-        for n in (10, 25, 50):
-            policies[n] = _train("policy", [DataPart(str(d0), episodes=tuple(range(n)))], base / "ck", steps)
+        policy_model = ImproveConfig(task=task).policy_model()  # the representation the loop trains
+        for n in DEMO_COUNTS:
+            policies[n] = _train("policy", [DataPart(str(d0), episodes=tuple(range(n)))], base / "ck", steps,
+                                 model=policy_model)
             env = Env(task, cameras=())
             ev = evaluate(SimRobot("r0", env), load_checkpoint(policies[n], kind="policy"), env.task.instruction,
                           EVAL_SEEDS)
@@ -151,10 +154,14 @@ def sim_rows(root: Path, steps: int) -> list[str]:
         for name, (reached, held) in skill_success(task, skills).items():
             lines.append(f"| {task} | skill `{name}` from perturbed starts ({per_stage} demos/stage): reached, "
                          f"held {HOLD_NOTE} | 20 | {reached}; held {held} | - |")
-        labelled = labelled_rollouts(task, policies[25], base / "labelled", list(range(200_000, 200_030)), ())
+        initial = ImproveConfig(task=task).n_demos  # the loop's initial policy labels the value model's data
+        if initial not in policies:
+            policies[initial] = _train("policy", [DataPart(str(d0), episodes=tuple(range(initial)))], base / "ck",
+                                       steps, model=policy_model)
+        labelled = labelled_rollouts(task, policies[initial], base / "labelled", list(range(200_000, 200_030)), ())
         value = _train("value", [DataPart(str(labelled), episodes=tuple(range(20)))], base / "ck", steps)
         audit = trigger_audit(value, labelled, held_out_from=20)
-        lines.append(f"| {task} | value triggers (25-demo policy, 10 held-out rollouts) | {audit.get('chunks')} "
+        lines.append(f"| {task} | value triggers ({initial}-demo policy, 10 held-out rollouts) | {audit.get('chunks')} "
                      f"chunks | accuracy {audit.get('accuracy')}, precision {audit.get('precision')}, "
                      f"recall {audit.get('recall')}, failures caught {audit.get('failures_caught')} | - |")
     return lines

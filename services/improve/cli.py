@@ -45,7 +45,8 @@ def _parse(argv: list[str]) -> tuple[ImproveConfig, argparse.Namespace]:
     parser.add_argument("--run-id", default=RUN_ID, help="run id of the stack (with --connect)")
     for f in dataclasses.fields(ImproveConfig):
         kind = _yes_no if isinstance(f.default, bool) else type(f.default)
-        parser.add_argument("--" + f.name.replace("_", "-"), type=kind, default=None)
+        parser.add_argument("--" + f.name.replace("_", "-"), type=kind, default=None,
+                            help=f"{f.metadata.get('help', '')} (default: {f.default!r})")
     args = parser.parse_args(argv)
     values = {**(QUICK if args.quick else {})}
     values.update({f.name: getattr(args, f.name) for f in dataclasses.fields(ImproveConfig)

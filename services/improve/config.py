@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 from shared.keys import check_segment
+from shared.service import option
 
 # Per task: how many expert demos make an initial policy imperfect the way the paper's are, and the
 # paper's evaluation N (30 on Stack-3, 20 elsewhere). The shooter's c comes from the task class.
+# Measured (this representation, 3,000 x 256, 20 eval seeds): Stack-3 BC succeeds 0.00 from 10-50 demos
+# (progress 0.01-0.09), 0.00-0.10 from 200, 0.10-0.20 from 400 (progress 0.44-0.56); its shooting rollouts
+# only complete when the policy gets a stage or two right by itself. Drawer: 0.00 from 10 (the paper's 0/20).
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
-    "stack3": {"demos": 10, "eval_episodes": 30},
+    "stack3": {"demos": 400, "eval_episodes": 30},
     "drawer": {"demos": 10, "eval_episodes": 20},
 }
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
@@ -21,34 +26,36 @@ SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect":
 class ImproveConfig:
     """One run of the improvement loop on one task."""
 
-    task: str = "stack3"  # registered sim task
-    out: str = "runs/stack3"  # report, datasets, checkpoints and logs go here (resumable)
-    rounds: int = 4  # collect -> retain -> update -> evaluate cycles
-    demos: int = 0  # expert task demos in D_0 (0: the task's default)
+    task: str = option("stack3", "registered sim task (stack3, drawer, coffee, sweeping, pick_sponge, sponge_wiping)")
+    out: str = option("runs/stack3", "report, datasets, checkpoints and logs go here; re-running resumes from it")
+    rounds: int = option(4, "collect -> retain -> update -> evaluate cycles")
+    demos: int = option(0, "expert task demos in D_0 (0: the task's default)")
     # Expert skill demos per stage, from perturbed / failure starts. Measured (state config, 3,000 x 256, 20
     # perturbed starts): Stack-3 picks succeed 0.40 / 0.50 with 50 per stage, 0.70 / 0.75 with 100; Drawer
     # place_tape 0.60 with 25, 0.85 with 100. Cost: recording 100 per stage took 75 s (Drawer, 300 demos) and
     # 65 s (Stack-3, 400) on a quiet machine here, ~5 min with this CPU fully contended; the skills' training
     # time is set by skill_steps, not by the number of demos.
-    skill_demos: int = 100
-    labelled_rollouts: int = 30  # initial-policy rollouts labelled from ground truth for the value model
-    rollouts: int = 20  # shooting rollouts per round
-    eval_episodes: int = 0  # unaided evaluation episodes per checkpoint (0: task default, 30 / 20)
-    policy_steps: int = 3000  # training steps of the initial policy
-    skill_steps: int = 3000  # training steps of the skill library
-    value_steps: int = 2000  # training steps of the value model
-    finetune_steps: int = 1500  # steps of each round's fine-tune from the previous checkpoint
-    finetune_lr: float = 1e-3  # a fine-tune's learning rate: below a fresh model's, it adjusts, not relearns
-    batch_size: int = 256
-    obs_mode: str = "state"  # "state" (object poses: a documented robomimic-style stand-in) or "rgb"
+    skill_demos: int = option(100, "expert skill demos per stage, from perturbed / failure starts")
+    labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
+    rollouts: int = option(20, "shooting rollouts per round")
+    eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
+    policy_steps: int = option(3000, "training steps of the initial policy")
+    skill_steps: int = option(3000, "training steps of the skill library")
+    value_steps: int = option(2000, "training steps of the value model")
+    finetune_steps: int = option(1500, "steps of each round's fine-tune from the previous checkpoint")
+    # Below a fresh model's: a fine-tune adjusts the policy, it does not relearn it.
+    finetune_lr: float = option(1e-3, "learning rate of each round's fine-tune")
+    batch_size: int = option(256, "training batch size (windows per step)")
+    # "state" gives the models object poses: a documented robomimic-style stand-in for cameras.
+    obs_mode: str = option("state", "observations the models see: state, rgb or rgb+state")
     # The task policy in the skills' representation (TCP-relative chunks, gripper-relative objects, yaw
     # sin/cos). Drawer, default run: unaided 0.00 -> 0.35 over 4 rounds with it, 0.10 -> 0.20 without
     # (docs/results): an absolute-target policy does not learn from its retained repairs.
-    policy_relative: bool = True
-    judge: str = "sim-truth"  # judge backend
-    seed: int = 0  # training seed; seed ranges of data are fixed (SEED_BASE)
-    port: int = 0  # router port of the stack this run starts (0: pick a free one)
-    threads: int = 2  # torch threads for training
+    policy_relative: bool = option(True, "task policy in the skills' representation (TCP-relative chunks and objects)")
+    judge: str = option("sim-truth", "judge backend: sim-truth, openai or gemini")
+    seed: int = option(0, "training seed (the data's seed ranges are fixed: SEED_BASE)")
+    port: int = option(0, "router port of the stack this run starts (0: pick a free one)")
+    threads: int = option(2, "torch threads for training")
 
     def __post_init__(self) -> None:
         from sim.registry import TASKS
@@ -66,6 +73,11 @@ class ImproveConfig:
             raise ValueError("demos and eval_episodes must be >= 0 (0 = the task's default)")
         if self.obs_mode not in ("state", "rgb", "rgb+state"):
             raise ValueError(f"obs_mode {self.obs_mode!r} must be state, rgb or rgb+state")
+
+    def policy_model(self) -> dict[str, Any]:
+        """Model-config fields of the task policy's training job (the trainer adds the data's dimensions)."""
+        model = {"obs_mode": self.obs_mode}
+        return {**model, "relative_actions": True, "yaw_features": True} if self.policy_relative else model
 
     @property
     def n_demos(self) -> int:

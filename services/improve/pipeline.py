@@ -146,9 +146,8 @@ class Experiment:
         library = self._timed("skill_demos", lambda: {"path": str(self._path("skills")), "skills": initial.skill_demos(
             cfg.task, self._path("skills"), cfg.skill_demos, cfg.seeds("skill_demos", 1)[0], self.cameras)})["skills"]
         model = {"obs_mode": cfg.obs_mode}
-        policy_model = {**model, "relative_actions": True, "yaw_features": True} if cfg.policy_relative else model
         policy = self._timed("policy0", lambda: self._train(TrainJob(
-            kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=policy_model,
+            kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=cfg.policy_model(),
             train=self._training(cfg.policy_steps))))
         skills = self._timed("skills", lambda: self._train(TrainJob(
             kind="skill", data=(DataPart(str(self._path("skills"))),), out=str(self.root / "checkpoints"),
@@ -184,7 +183,8 @@ class Experiment:
         seeds = self.cfg.seeds("eval", self.cfg.n_eval)
         data = self._with_bar(f"evaluate {label}", len(seeds), lambda: self.evaluate_client.call(
             Command(name="evaluate", args={"seeds": seeds})))
-        self.say(f"  unaided success {data['success']['mean']:.2f} {data['success']['ci95']} "
+        low, high = data["success"]["ci95"]
+        self.say(f"  unaided success {data['success']['mean']:.2f} [{low:.2f}, {high:.2f}] "
                  f"progress {data['progress']['mean']:.2f} (N={len(seeds)})")
         return data
 

@@ -20,3 +20,25 @@ def test_a_non_boolean_is_refused(capsys):
 def test_quick_preset_and_an_override_combine():
     cfg, _ = _parse(["--quick", "--task", "drawer", "--rounds", "3"])
     assert cfg.rounds == 3 and cfg.rollouts == 6 and str(cfg.out).endswith("drawer-quick")
+
+
+def test_help_explains_every_setting(capsys, monkeypatch):
+    import dataclasses
+
+    monkeypatch.setenv("COLUMNS", "2000")  # argparse wraps (and hyphen-breaks) help to the terminal width
+    from services.improve.config import ImproveConfig
+
+    with pytest.raises(SystemExit):
+        _parse(["--help"])
+    shown = capsys.readouterr().out
+    for f in dataclasses.fields(ImproveConfig):
+        assert f.metadata.get("help"), f"ImproveConfig.{f.name} has no help text"
+        assert f.metadata["help"] in shown, f"--{f.name} is listed without its help"
+
+
+def test_the_task_policy_model_follows_the_representation_setting():
+    from services.improve.config import ImproveConfig
+
+    relative = ImproveConfig(task="drawer").policy_model()
+    assert relative == {"obs_mode": "state", "relative_actions": True, "yaw_features": True}
+    assert ImproveConfig(task="drawer", policy_relative=False, obs_mode="rgb").policy_model() == {"obs_mode": "rgb"}
