@@ -128,6 +128,10 @@ def skill_success(task: str, checkpoint: str, seeds: int = 20) -> dict[str, tupl
     return out
 
 
+def _rate(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
 def sim_rows(root: Path, steps: int) -> list[str]:
     """Markdown lines: BC success vs demos, skill success, trigger accuracy, for Stack-3 and Drawer."""
     from services.improve.audit import trigger_audit
@@ -161,7 +165,8 @@ def sim_rows(root: Path, steps: int) -> list[str]:
         labelled = labelled_rollouts(task, policies[initial], base / "labelled", list(range(200_000, 200_030)), ())
         value = _train("value", [DataPart(str(labelled), episodes=tuple(range(20)))], base / "ck", steps)
         audit = trigger_audit(value, labelled, held_out_from=20)
+        rates = ", ".join(f"{name.replace('_', ' ')} {_rate(audit.get(name))}"
+                          for name in ("accuracy", "precision", "recall", "failures_caught"))
         lines.append(f"| {task} | value triggers ({initial}-demo policy, 10 held-out rollouts) | {audit.get('chunks')} "
-                     f"chunks | accuracy {audit.get('accuracy')}, precision {audit.get('precision')}, "
-                     f"recall {audit.get('recall')}, failures caught {audit.get('failures_caught')} | - |")
+                     f"chunks | {rates} | - |")
     return lines
