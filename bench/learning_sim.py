@@ -128,13 +128,16 @@ def skill_success(task: str, checkpoint: str, seeds: int = 20) -> dict[str, tupl
     return out
 
 
-def _rate(value: float | None) -> str:
-    return "-" if value is None else f"{value:.2f}"
+def _bc_policy(loop_config: ImproveConfig, d0: Path, demos: int, out: Path, steps: int) -> str:
+    """A task policy from the first ``demos`` episodes of ``d0``, in the representation the loop trains."""
+    return _train("policy", [DataPart(str(d0), episodes=tuple(range(demos)))], out, steps,
+                  model=loop_config.policy_model())
 
 
 def sim_rows(root: Path, steps: int) -> list[str]:
     """Markdown lines: BC success vs demos, skill success, trigger accuracy, for Stack-3 and Drawer."""
     from services.improve.audit import trigger_audit
+    from services.improve.report import format_rate
 
     lines = ["| task | what | N | success [95% CI] | progress |", "|---|---|---|---|---|"]
     for task in ("stack3", "drawer"):
@@ -142,11 +145,10 @@ def sim_rows(root: Path, steps: int) -> list[str]:
         d0 = base / f"d0-{max(DEMO_COUNTS)}"
         if not (d0 / "meta" / "info.json").exists():
             demos.main(["--task", task, "--n", str(max(DEMO_COUNTS)), "--out", str(d0), "--cameras", "none"])
+        loop_config = ImproveConfig(task=task)
         policies = {}
-        policy_model = ImproveConfig(task=task).policy_model()  # the representation the loop trains
         for n in DEMO_COUNTS:
-            policies[n] = _train("policy", [DataPart(str(d0), episodes=tuple(range(n)))], base / "ck", steps,
-                                 model=policy_model)
+            policies[n] = _bc_policy(loop_config, d0, n, base / "ck", steps)
             env = Env(task, cameras=())
             ev = evaluate(SimRobot("r0", env), load_checkpoint(policies[n], kind="policy"), env.task.instruction,
                           EVAL_SEEDS)
@@ -158,14 +160,13 @@ def sim_rows(root: Path, steps: int) -> list[str]:
         for name, (reached, held) in skill_success(task, skills).items():
             lines.append(f"| {task} | skill `{name}` from perturbed starts ({per_stage} demos/stage): reached, "
                          f"held {HOLD_NOTE} | 20 | {reached}; held {held} | - |")
-        initial = ImproveConfig(task=task).n_demos  # the loop's initial policy labels the value model's data
+        initial = loop_config.n_demos  # the loop's initial policy labels the value model's data
         if initial not in policies:
-            policies[initial] = _train("policy", [DataPart(str(d0), episodes=tuple(range(initial)))], base / "ck",
-                                       steps, model=policy_model)
+            policies[initial] = _bc_policy(loop_config, d0, initial, base / "ck", steps)
         labelled = labelled_rollouts(task, policies[initial], base / "labelled", list(range(200_000, 200_030)), ())
         value = _train("value", [DataPart(str(labelled), episodes=tuple(range(20)))], base / "ck", steps)
         audit = trigger_audit(value, labelled, held_out_from=20)
-        rates = ", ".join(f"{name.replace('_', ' ')} {_rate(audit.get(name))}"
+        rates = ", ".join(f"{name.replace('_', ' ')} {format_rate(audit.get(name))}"
                           for name in ("accuracy", "precision", "recall", "failures_caught"))
         lines.append(f"| {task} | value triggers ({initial}-demo policy, 10 held-out rollouts) | {audit.get('chunks')} "
                      f"chunks | {rates} | - |")

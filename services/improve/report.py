@@ -9,6 +9,11 @@ from typing import Any
 from services.shooter.metrics import plateau
 
 
+def format_rate(value: float | None) -> str:
+    """A rate or accuracy for a table: two decimals, "-" where there was nothing to measure."""
+    return "-" if value is None else f"{value:.2f}"
+
+
 def _retained(rollouts: list[dict[str, Any]]) -> tuple[int, int]:
     """(segments, frames) kept as R_k: accepted repairs of rollouts the judge confirmed complete."""
     segments = [s for r in rollouts if r["status"] == "complete" for s in r["segments"] if s["accepted"]]
@@ -109,18 +114,17 @@ def _markdown(results: dict[str, Any], config: dict[str, Any]) -> str:
               "## Audit against sim ground truth", "",
               "| round | triggers | judge stage accuracy | trials | skill repair success | judge verify accuracy "
               "| judge completion accuracy | control rate (Hz) |", "|---|---|---|---|---|---|---|---|"]
-    fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
     for r in table[1:]:
         a = r["audit"]
-        lines.append(f"| {r['round']} | {a['triggers']} | {fmt(a['judge_stage_accuracy'])} | {a['trials']} | "
-                     f"{fmt(a['skill_repair_success'])} | {fmt(a['judge_verify_accuracy'])} | "
-                     f"{fmt(a['judge_completion_accuracy'])} | {r['control_hz']} |")
+        lines.append(f"| {r['round']} | {a['triggers']} | {format_rate(a['judge_stage_accuracy'])} | {a['trials']} | "
+                     f"{format_rate(a['skill_repair_success'])} | {format_rate(a['judge_verify_accuracy'])} | "
+                     f"{format_rate(a['judge_completion_accuracy'])} | {r['control_hz']} |")
     trig = results.get("value_trigger_audit") or {}
     if trig.get("held_out_episodes"):
         lines += ["", f"Value-model triggers on {trig['held_out_episodes']} held-out labelled episodes: "
-                  f"accuracy {fmt(trig['accuracy'])}, precision {fmt(trig['precision'])}, recall {fmt(trig['recall'])}, "
-                  f"failures caught within a horizon {fmt(trig['failures_caught'])}, "
-                  f"false-alarm episodes {fmt(trig['false_alarm_episodes'])}."]
+                  f"accuracy {format_rate(trig['accuracy'])}, precision {format_rate(trig['precision'])}, recall {format_rate(trig['recall'])}, "
+                  f"failures caught within a horizon {format_rate(trig['failures_caught'])}, "
+                  f"false-alarm episodes {format_rate(trig['false_alarm_episodes'])}."]
     lines += ["", "## Wall-clock per phase (s)", "", "| phase | s |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in results["phase_wall_s"].items() if v is not None]
     return "\n".join(lines) + "\n"
