@@ -58,7 +58,7 @@ def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, d
                                             "seeds": cfg.seeds("collect", rollouts, 0)}
 
 
-def local_loop(env, phases: dict, params, emit, policy_path: str | None = None):
+def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, skills_path: str | None = None):
     """The shooting loop of a run's checkpoints (``state.json`` phases) on ``env``, every component a local
     object in place of its bus client (the same interfaces), the sim-truth judge reading ``env``."""
     import torch
@@ -72,7 +72,7 @@ def local_loop(env, phases: dict, params, emit, policy_path: str | None = None):
     robot = SimRobot("r0", env)
     return ShootingLoop(robot, load_checkpoint(policy_path or phases["policy0"]["path"], kind="policy"),
                         load_checkpoint(phases["value"]["path"], kind="value"),
-                        SkillLibrary(load_checkpoint(phases["skills"]["path"], kind="skill")),
+                        SkillLibrary(load_checkpoint(skills_path or phases["skills"]["path"], kind="skill")),
                         SimTruthJudge(lambda _robot_id: robot.state()), params, emit,
                         env.task.instruction, [s.name for s in env.task.stages])
 

@@ -1,6 +1,6 @@
 """Skill repairs from the task policy's own failure states, against the scripted expert from the same states.
 
-``python bench/repair_gap.py RUN_DIR [--rollouts 12] [--policy CHECKPOINT]``
+``python bench/repair_gap.py RUN_DIR [--rollouts 12] [--policy CHECKPOINT] [--skills CHECKPOINT]``
 
 ``RUN_DIR`` is the output of a ``skillshot improve`` run (its ``state.json`` names the checkpoints).
 The shooting loop runs in this process (sim-truth judge, the run's policy, skill library and frozen value
@@ -53,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--rollouts", type=int, default=12)
     parser.add_argument("--policy", help="policy checkpoint (default: the run's initial policy)")
+    parser.add_argument("--skills", help="skill-library checkpoint (default: the run's)")
     args = parser.parse_args(argv)
     phases = json.loads((args.run_dir / "state.json").read_text())["phases"]
     task = _task_from_data(phases["demos"]["path"])
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         elif kind == "verify":
             trials[data["skill"]].append((bool(data["accepted"]), bool(pending["expert"]), step - int(pending["step"])))
 
-    loop = local_loop(env, phases, params, on_event, policy_path=args.policy)
+    loop = local_loop(env, phases, params, on_event, policy_path=args.policy, skills_path=args.skills)
     statuses: dict[str, int] = defaultdict(int)
     first = SEED_BASE["collect"]  # round 0's collection seeds
     for seed in tqdm(range(first, first + args.rollouts), desc=f"{task} shooting rollouts", unit="ep"):

@@ -54,6 +54,9 @@ def _parse(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--kind", choices=("task", "skill"), default="task")
     parser.add_argument("--stage", help="stage name for --kind skill (default: cycle through all stages)")
     parser.add_argument("--fault", choices=FAULTS, help="skill demos: the start-state fault (default: random)")
+    parser.add_argument("--action-noise", type=float, default=0.0,
+                        help="skill demos: std (m) of a DART-style drift added to the executed position target "
+                             "while the expert's own action is recorded (default: none)")
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     parser.add_argument("--cameras", default=",".join(CAMERA_NAMES), help="comma list, or 'none'")
@@ -63,6 +66,10 @@ def _parse(argv: list[str]) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error("--n must be >= 1")
+    if args.action_noise < 0:
+        parser.error("--action-noise must be >= 0")
+    if args.action_noise and args.kind != "skill":
+        parser.error("--action-noise needs --kind skill")
     if args.stage and args.kind != "skill":
         parser.error("--stage needs --kind skill")
     stages = [s.name for s in TASKS[args.task].stages]
@@ -96,13 +103,15 @@ def main(argv: list[str] | None = None) -> int:
                 outcome = run_task_demo(env, seed, on_frame=record)
                 task_text, kind = env.task.instruction, "demo"
             else:
-                outcome = run_skill_demo(env, stage, seed, fault=args.fault, on_frame=record)
+                outcome = run_skill_demo(env, stage, seed, fault=args.fault, on_frame=record,
+                                         action_noise_m=args.action_noise)
                 task_text, kind = env.task.stages[stage].description, "skill-demo"
             if not recorded or not (outcome["success"] or args.keep_failures):
                 failed += int(not outcome["success"])
                 continue
             meta = {"seed": seed, "task_name": args.task, "instruction": env.task.instruction,
-                    "stage": outcome.get("stage"), "fault": outcome.get("fault"), "control_hz": args.control_hz,
+                    "stage": outcome.get("stage"), "fault": outcome.get("fault"),
+                    "action_noise_m": args.action_noise, "control_hz": args.control_hz,
                     "cameras": list(env.cameras), "resolution": list(env.resolution), "generator": "sim.demos"}
             sink.begin_episode(task=task_text, kind=kind, meta=meta)
             for frame in recorded:

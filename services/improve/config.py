@@ -36,6 +36,11 @@ class ImproveConfig:
     # 65 s (Stack-3, 400) on a quiet machine here, ~5 min with this CPU fully contended; the skills' training
     # time is set by skill_steps, not by the number of demos.
     skill_demos: int = option(100, "expert skill demos per stage, from perturbed / failure starts")
+    # Measured on Stack-3 (0.015 m, 130 attempted per stage, ~100 kept): from perturbed starts pick_red 0.80 ->
+    # 0.55, the others 0.75-0.90 -> 0.70-0.90; repairs from the 400-demo policy's own states (bench/repair_gap.py,
+    # 12 rollouts) pick_red 0.25 -> 0.21, pick_blue 0.07 -> 0.13: no gain, so it is off by default.
+    skill_action_noise: float = option(0.0, "std (m) of a DART-style drift added to the skill demos' executed "
+                                            "position targets while the expert's own actions are recorded (0: none)")
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
     rollouts: int = option(20, "shooting rollouts per round")
     eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
@@ -67,6 +72,8 @@ class ImproveConfig:
                      "value_steps", "finetune_steps", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.skill_action_noise < 0.1:
+            raise ValueError(f"skill_action_noise must be in [0, 0.1) m, got {self.skill_action_noise}")
         if not self.finetune_lr > 0:
             raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
         if self.demos < 0 or self.eval_episodes < 0:

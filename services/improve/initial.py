@@ -51,13 +51,17 @@ def expert_demos(task: str, out: Path, n: int, seed: int, cameras: tuple[str, ..
     return out
 
 
-def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[str, ...]) -> dict[str, str]:
-    """Skill demos of every stage into one dataset; returns the library (stage name -> description)."""
+def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[str, ...],
+                action_noise_m: float = 0.0) -> dict[str, str]:
+    """Skill demos of every stage into one dataset (``per_stage`` attempted, failed ones dropped, each
+    optionally disturbed: ``sim.experts.rollout.run_skill_demo``); returns the library (stage name ->
+    description)."""
     stages = TASKS[task].stages
     _fresh(out)
     for i, stage in enumerate(stages):
         demos.main(["--task", task, "--kind", "skill", "--stage", stage.name, "--n", str(per_stage),
-                    "--out", str(out), "--seed", str(seed + i * per_stage), "--cameras", _camera_flag(cameras)])
+                    "--out", str(out), "--seed", str(seed + i * per_stage), "--cameras", _camera_flag(cameras),
+                    "--action-noise", str(action_noise_m)])
     return {stage.name: stage.description for stage in stages}
 
 

@@ -19,6 +19,7 @@ from sim.experts.perturb import make_stage_start
 FrameCallback = Callable[[dict[str, Any], np.ndarray, int], None]
 SKILL_STEP_LIMIT = 150  # control steps a skill demo may take (the paper's M = 100, plus slack)
 SETTLE_STEPS_AFTER_SUCCESS = 2  # keep recording a moment after success so the outcome is visible
+NOISE_HOLD_STEPS = 8  # one disturbance offset is held this long (a drift the expert must correct, not jitter)
 
 
 def _outcome(env, start_step: int, **extra: Any) -> dict[str, Any]:
@@ -44,26 +45,44 @@ def run_task_demo(env, seed: int, on_frame: FrameCallback | None = None) -> dict
     return _outcome(env, 0, seed=seed)
 
 
+def disturbed(action: np.ndarray, offset: np.ndarray, env) -> np.ndarray:
+    """The action with ``offset`` added to its position target, clipped to the action space."""
+    executed = np.array(action, np.float32, copy=True)
+    executed[:3] += offset
+    return np.clip(executed, env.action_space.low, env.action_space.high)
+
+
 def run_skill_demo(
     env, stage_index: int, seed: int, fault: str | None = None, on_frame: FrameCallback | None = None,
-    step_limit: int = SKILL_STEP_LIMIT,
+    step_limit: int = SKILL_STEP_LIMIT, action_noise_m: float = 0.0,
 ) -> dict[str, Any]:
     """Stage expert from a perturbed/failure start (``make_stage_start``) until its stage is done.
 
-    ``success`` in the outcome is the stage's own predicate at the end (the primitive's success).
+    ``action_noise_m`` > 0 disturbs the demonstration DART-style (Laskey et al., 2017): every
+    ``NOISE_HOLD_STEPS`` steps a fresh Gaussian offset (this std, metres, per axis) is added to the
+    executed position target, while ``on_frame`` records the expert's own action. The skill then
+    learns how the expert corrects drift off its nominal path, the states a learned skill itself
+    drifts into. ``success`` in the outcome is the stage's own predicate at the end (the primitive's
+    success).
     """
+    if action_noise_m < 0:
+        raise ValueError(f"action_noise_m must be >= 0, got {action_noise_m}")
     with env.cameras_off():
         start = make_stage_start(env, stage_index, seed, fault)
     start_step = env.step_count
     expert = make_stage_expert(env.task, stage_index, np.random.default_rng([seed, stage_index, 0x5C1]))
+    noise_rng = np.random.default_rng([seed, stage_index, 0xDA27])
+    offset = np.zeros(3, np.float32)
     obs = env.observation()
-    for _ in range(step_limit):
+    for k in range(step_limit):
         if expert.done():
             break
         action = expert.act()
         if on_frame is not None:
             on_frame(obs, action, stage_index)
-        obs, _, _, _, _ = env.step(action)
+        if action_noise_m > 0 and k % NOISE_HOLD_STEPS == 0:
+            offset = noise_rng.normal(0.0, action_noise_m, 3).astype(np.float32)
+        obs, _, _, _, _ = env.step(disturbed(action, offset, env) if action_noise_m > 0 else action)
     out = _outcome(env, start_step, seed=seed, stage=env.task.stages[stage_index].name, **start)
     out["task_success"] = out["success"]
     out["success"] = bool(env.monitor.predicates[stage_index])

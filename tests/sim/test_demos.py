@@ -44,8 +44,13 @@ def test_skill_demos_use_the_stage_description(tmp_path):
     reader = dataset.DatasetReader(out)
     assert reader.episodes[0]["kind"] == "skill-demo"
     assert reader.task_of(0) == "push the drawer closed with the tape inside"
+    assert reader.episodes[0]["meta"]["action_noise_m"] == 0.0
 
 
 def test_bad_arguments_are_refused():
     with pytest.raises(SystemExit):
         main(["--task", "stack3", "--out", "/tmp/x", "--stage", "pick_red"])  # --stage needs --kind skill
+    with pytest.raises(SystemExit):
+        main(["--task", "stack3", "--out", "/tmp/x", "--action-noise", "0.01"])  # disturbs skill demos only
+    with pytest.raises(SystemExit):
+        main(["--task", "stack3", "--out", "/tmp/x", "--kind", "skill", "--action-noise", "-1"])

@@ -6,6 +6,7 @@ The default suite runs a few seeds; the >= 95 % over 100 seeds checks are marked
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from sim.env import Env
@@ -35,6 +36,31 @@ def test_every_fault_kind_leaves_a_stage_to_redo(fault):
     env = Env("stack3", cameras=())
     out = run_skill_demo(env, 1, seed=11, fault=fault)
     assert out["fault"] == fault and not out["stage_done"] and out["success"]
+
+
+def test_disturbed_skill_demo_records_the_experts_actions_not_the_executed_ones():
+    env = Env("stack3", cameras=())
+    recorded, executed, step = [], [], env.step
+
+    def spy(action):
+        executed.append(np.array(action, np.float32))
+        return step(action)
+
+    env.step = spy
+    out = run_skill_demo(env, 0, seed=3, fault="displace", on_frame=lambda obs, a, _s: recorded.append(a.copy()),
+                         action_noise_m=0.01)
+    env.step = step
+    assert out["success"]
+    skill_steps = executed[-len(recorded):]  # the fault's own steps come first
+    offsets = np.array([e[:3] - r[:3] for e, r in zip(skill_steps, recorded, strict=True)])
+    assert np.abs(offsets).max() > 0.005, "the executed targets were not disturbed"
+    assert np.allclose([e[3:] for e in skill_steps], [r[3:] for r in recorded]), "only the position is disturbed"
+    again: list = []
+    run_skill_demo(env, 0, seed=3, fault="displace", on_frame=lambda obs, a, _s: again.append(a.copy()),
+                   action_noise_m=0.01)
+    assert len(again) == len(recorded) and all((a == b).all() for a, b in zip(again, recorded, strict=True))
+    with pytest.raises(ValueError, match="action_noise_m"):
+        run_skill_demo(env, 0, seed=3, action_noise_m=-0.01)
 
 
 def test_task_demo_is_reproducible():

@@ -42,3 +42,12 @@ def test_the_task_policy_model_follows_the_representation_setting():
     relative = ImproveConfig(task="drawer").policy_model()
     assert relative == {"obs_mode": "state", "relative_actions": True, "yaw_features": True}
     assert ImproveConfig(task="drawer", policy_relative=False, obs_mode="rgb").policy_model() == {"obs_mode": "rgb"}
+
+
+@pytest.mark.parametrize("noise", [-0.01, 0.5, float("nan")])
+def test_an_impossible_skill_demo_disturbance_is_refused(noise):
+    from services.improve.config import ImproveConfig
+
+    with pytest.raises(ValueError, match="skill_action_noise"):
+        ImproveConfig(task="drawer", skill_action_noise=noise)
+    assert _parse(["--task", "drawer", "--skill-action-noise", "0.015"])[0].skill_action_noise == 0.015
