@@ -143,12 +143,18 @@ def test_latest_only_stream_keeps_the_newest_and_drops_garbage(bus):
     with pytest.raises(TimeoutError):
         sub.recv(timeout=0.5)  # the garbage sample is taken, counted, and never delivered
     assert sub.malformed == 1
-    control.call(Command(name="publish", args={"n": 30, "stream": "cam"}))
-    deadline = time.monotonic() + 3.0
-    latest = None
-    while time.monotonic() < deadline and (latest is None or latest.step != 29):
-        latest = sub.recv(timeout=1.0)
-    assert latest.step == 29
+    # The camera stream is best-effort (it drops under congestion), so on a loaded machine any
+    # one burst may lose its last frame: up to three bursts, each must end with its newest.
+    for _ in range(3):
+        control.call(Command(name="publish", args={"n": 30, "stream": "cam"}))
+        time.sleep(0.3)  # the whole burst has arrived: the ring of one holds the newest only
+        taken = [sub.recv(timeout=2.0).step]
+        while (message := sub.poll()) is not None:
+            taken.append(message.step)
+        if taken[-1] == 29:
+            break
+    # one frame, or two if the burst was still arriving when the first was taken; never a backlog
+    assert taken[-1] == 29 and len(taken) <= 2, f"a latest-only stream delivered {taken}"
     assert sub.poll() is None
 
 
@@ -160,7 +166,10 @@ def test_latest_only_camera_frames_come_through_shared_memory(bus):
     while sub.shared_memory == 0 and time.monotonic() < deadline:
         # Zenoh sets up its shared-memory pool lazily: a session's first frames may go over TCP.
         control.call(Command(name="publish", args={"n": 5, "stream": "cam", "camera": True}))
-        frame = sub.recv(timeout=2.0)
+        try:
+            frame = sub.recv(timeout=2.0)
+        except TimeoutError:  # best-effort: a loaded machine may drop a whole burst
+            continue
         assert frame.cameras["front"].shape == (96, 96, 3)
     assert sub.shared_memory >= 1  # same host: the 27 kB frames travel through shared memory
 
