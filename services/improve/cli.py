@@ -17,7 +17,7 @@ import sys
 import time
 
 from services.improve.config import QUICK, ImproveConfig
-from services.improve.pipeline import Experiment
+from services.improve.pipeline import Experiment, SettingsMismatch
 from services.improve.report import write
 from shared.bus import Bus, BusConfig
 from shared.launcher import StackFailed, launch
@@ -103,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("\nskillshot improve: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    except SettingsMismatch as exc:
+        print(f"skillshot improve: {exc}", file=sys.stderr)
+        return 2
     finally:
         bus.close()
         if stack is not None:

@@ -10,6 +10,7 @@ trainer and model servers; checkpoints reach the servers as latched announcement
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -32,12 +33,35 @@ ROBOT = "r0"
 LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts bound every step inside it
 
 
+# Settings a resumed run may change: they do not alter what the finished phases produced.
+RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads"})
+
+
+class SettingsMismatch(ValueError):
+    """A run directory resumed with settings other than the ones it was started with."""
+
+
 class State:
     """``state.json``: what finished, atomically rewritten after every phase."""
 
     def __init__(self, path: Path):
         self.path = path
         self.data: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {"phases": {}, "rounds": []}
+
+    def adopt(self, config: dict[str, Any]) -> None:
+        """Record the run's settings, or refuse a resume whose settings differ from the recorded ones
+        (finished phases and rounds would silently mix two experiments)."""
+        recorded = self.data.get("config")
+        if recorded is None:
+            self.data["config"] = config
+            self.save()
+            return
+        changed = {k: (recorded.get(k), v) for k, v in config.items()
+                   if k not in RESUMABLE_CHANGES and recorded.get(k) != v}
+        if changed:
+            listed = ", ".join(f"{k} {old!r} -> {new!r}" for k, (old, new) in sorted(changed.items()))
+            raise SettingsMismatch(f"{self.path} was started with other settings ({listed}): resume with the "
+                             f"same settings, or give a new --out")
 
     def done(self, phase: str) -> dict[str, Any] | None:
         return self.data["phases"].get(phase)
@@ -140,6 +164,7 @@ class Experiment:
     def run(self) -> dict[str, Any]:
         cfg = self.cfg
         self.root.mkdir(parents=True, exist_ok=True)
+        self.state.adopt(dataclasses.asdict(cfg))
         d0 = self._path("d0")
         self._timed("demos", lambda: {"path": str(initial.expert_demos(
             cfg.task, d0, cfg.n_demos, cfg.seeds("demos", 1)[0], self.cameras))})

@@ -1,0 +1,33 @@
+"""`<out>/state.json`: a resume must use the settings the run was started with."""
+
+import dataclasses
+import json
+
+import pytest
+
+from services.improve.config import ImproveConfig
+from services.improve.pipeline import SettingsMismatch, State
+
+
+def settings(tmp_path, **changes):
+    return dataclasses.asdict(ImproveConfig(task="drawer", out=str(tmp_path), **changes))
+
+
+def test_the_first_run_records_its_settings(tmp_path):
+    State(tmp_path / "state.json").adopt(settings(tmp_path))
+    assert json.loads((tmp_path / "state.json").read_text())["config"]["task"] == "drawer"
+
+
+def test_a_resume_may_add_rounds_but_not_change_what_finished_phases_used(tmp_path):
+    State(tmp_path / "state.json").adopt(settings(tmp_path))
+    State(tmp_path / "state.json").adopt(settings(tmp_path, rounds=6, threads=1))  # more rounds: fine
+    with pytest.raises(SettingsMismatch, match=r"finetune_steps 1500 -> 3000.*seed 0 -> 1.*new --out"):
+        State(tmp_path / "state.json").adopt(settings(tmp_path, seed=1, finetune_steps=3000))
+    assert json.loads((tmp_path / "state.json").read_text())["config"]["seed"] == 0  # the record is kept
+
+
+def test_a_run_directory_from_before_settings_were_recorded_adopts_the_current_ones(tmp_path):
+    (tmp_path / "state.json").write_text(json.dumps({"phases": {"demos": {"path": "d0"}}, "rounds": []}))
+    state = State(tmp_path / "state.json")
+    state.adopt(settings(tmp_path))
+    assert state.done("demos") == {"path": "d0"} and state.data["config"]["task"] == "drawer"
