@@ -7,9 +7,9 @@ batch 1, p50 <= 2 ms in-process on this CPU; a 3,000-step, batch-256 ``state`` r
 
     python bench/learning.py [--threads 1] [--latency-calls 300] [--train-steps 200]
 
-Hooks: rows that need the sim and the bus (latency over the bus, success vs number of demos, skill
-success from perturbed starts, value-model trigger accuracy on sim rollouts) are produced by the
-functions in ``LATER_ROWS``; they return nothing until the servers and sim experiments exist.
+Also the chunk latency through a policy-server process (1 and 8 concurrent clients, as a ratio to
+in-process); ``--sim`` adds the sim experiments of ``bench/learning_sim.py`` (BC success vs number of
+demos, each skill's success from perturbed starts, the value model's trigger accuracy).
 """
 
 from __future__ import annotations
@@ -147,9 +147,6 @@ def bus_latency_rows(args: argparse.Namespace) -> list[Row]:
                 f"{p50 / base:.2f} x in-process") for name, batch, p50, p99 in rows]
 
 
-LATER_ROWS: list[Callable[[argparse.Namespace], list[Row]]] = [bus_latency_rows]
-
-
 def markdown(rows: list[Row]) -> str:
     lines = ["| metric | config | batch | value | unit | target | ratio |", "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -169,9 +166,7 @@ def main() -> None:
     parser.add_argument("--sim-steps", type=int, default=3000, help="training steps of each sim-experiment model")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    rows = latency_rows(args.latency_calls) + training_rows(args.train_steps, args.threads)
-    for extra in LATER_ROWS:
-        rows += extra(args)
+    rows = latency_rows(args.latency_calls) + training_rows(args.train_steps, args.threads) + bus_latency_rows(args)
     print(f"torch {torch.__version__}, {args.threads} thread(s), in-process, CPU\n")
     print(markdown(rows))
     if args.sim:
