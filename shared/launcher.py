@@ -25,6 +25,7 @@ from shared.bus import DEFAULT_ROUTER_PORT, Bus, BusConfig
 from shared.messages import Command, Reply
 from shared.service import PARENT_ENV, info_key
 from shared.services import ROUTER, SERVICES
+from shared.signals import StopSignal
 
 STOP_GRACE_S = 5.0
 
@@ -194,17 +195,13 @@ def up(argv: list[str]) -> int:
     unknown = [n for n in names if n not in SERVICES]
     if unknown:
         parser.error(f"unknown service(s) {unknown}; known: {list(SERVICES)}")
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop = StopSignal()
     started = time.monotonic()
     try:
         stack, bus = launch(names, args.run_id, args.host, args.port, timeout=args.timeout)
     except StackFailed:
+        stop.close()
         return 1
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         elapsed = time.monotonic() - started
         print(f"\nskillshot up: all {len(names)} services live on run {args.run_id!r} in {elapsed:.2f} s "
@@ -223,8 +220,7 @@ def up(argv: list[str]) -> int:
     finally:
         bus.close()
         stack.stop()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        stop.close()
         print("skillshot up: stack stopped")
 
 

@@ -26,6 +26,7 @@ from typing import Any, ClassVar
 from shared.bus import Bus, BusConfig, parse_endpoints
 from shared.keys import check_segment
 from shared.messages import Command, Reply
+from shared.signals import StopSignal
 
 VERSION = "0.1.0"
 log = logging.getLogger("skillshot.service")
@@ -200,14 +201,8 @@ def run_service(service_cls: type[Service], config_cls: type[ServiceConfig],
         return 2
     logging.basicConfig(level=config.log_level.upper(),
                         format=f"%(asctime)s {service_cls.role}/{config.instance} %(levelname)s %(message)s")
-    stop = threading.Event()
-
-    def on_signal(*_: object) -> None:
-        if not stop.is_set():
-            stop.set()
-            _exit_if_stuck(SHUTDOWN_GRACE_S)
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    # The backstop: even a shutdown stuck where no Python runs ends once the watchdog's time is past.
+    stop = StopSignal(backstop_s=SHUTDOWN_GRACE_S + 10)
     _die_with_parent()
     try:
         with Bus(config.bus_config(), config.run_id) as bus:
@@ -220,12 +215,12 @@ def run_service(service_cls: type[Service], config_cls: type[ServiceConfig],
                 log.info("%s/%s live on run %r (zid %s)", service.role, config.instance, config.run_id, bus.zid)
                 stop.wait()
                 log.info("shutting down")
+                _exit_if_stuck(SHUTDOWN_GRACE_S)
             finally:
                 service.close()
     except Exception as exc:
         log.exception("%s failed: %s", service_cls.role, exc)
         return 1
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        stop.close()
     return 0

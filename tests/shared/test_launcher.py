@@ -65,7 +65,10 @@ def test_services_stop_when_the_launcher_is_killed(processes, run_id, port):
     up.wait()
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline:
-        leftovers = subprocess.run(["pgrep", "-f", f"--run-id {run_id}"], capture_output=True, text=True).stdout
+        # "--": the pattern starts with a dash; without it pgrep fails (rc 2) and finds nothing
+        found = subprocess.run(["pgrep", "-f", "--", f"--run-id {run_id}"], capture_output=True, text=True)
+        assert found.returncode in (0, 1), f"pgrep failed: {found.stderr}"
+        leftovers = found.stdout
         if not leftovers.strip():
             break
         time.sleep(0.2)

@@ -91,3 +91,13 @@ def test_a_service_stuck_in_shutdown_still_exits(processes, run_id, port, tmp_pa
     assert proc.wait(timeout=30) == 1
     assert time.monotonic() - started < 20
     processes.wait_for_line(proc, "shutdown took longer than", timeout=5)
+
+
+def test_a_burst_of_stop_signals_still_ends_the_service_cleanly(processes, run_id, port):
+    # Signals that land inside the handler of the previous one (a launcher's death and its own SIGTERM
+    # together): the handler must not wait for anything the interrupted handler holds.
+    proc = processes.start("-m", "services.router", "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}")
+    processes.wait_for_line(proc, "live on run")
+    for _ in range(200):
+        proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=15) == 0
