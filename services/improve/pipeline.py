@@ -61,7 +61,7 @@ class State:
         if changed:
             listed = ", ".join(f"{k} {old!r} -> {new!r}" for k, (old, new) in sorted(changed.items()))
             raise SettingsMismatch(f"{self.path} was started with other settings ({listed}): resume with the "
-                             f"same settings, or give a new --out")
+                                   f"same settings, or give a new --out")
 
     def done(self, phase: str) -> dict[str, Any] | None:
         return self.data["phases"].get(phase)
