@@ -27,6 +27,10 @@ PAD_FRICTION = "1.0 0.02 0.0005"  # sliding, torsional, rolling
 # squeeze a pad through it (the pads' priority makes these the contact's parameters).
 PAD_SOLREF = "0.004 1"
 PAD_SOLIMP = "0.95 0.99 0.001"
+# The table is as stiff as the pads, and its solmix makes its solref / solimp (not the object's soft
+# defaults) those of every table contact: a pad pressing an object down squeezed a 50 g tape roll 2 cm
+# into the table, and the wedged roll then shot out at ~3 m/s, off the table. Friction still mixes by max.
+TABLE_SOLMIX = 1000.0
 FRONT_CAMERA_POS = np.array([0.72, 0.0, 0.7])
 FRONT_CAMERA_TARGET = np.array([0.0, 0.0, 0.06])
 FRONT_CAMERA_FOVY = 42.0
@@ -132,7 +136,8 @@ def build_scene_xml(
   <worldbody>
     <light name="key" pos="0.1 -0.1 1.5" dir="-0.05 0.05 -1" diffuse="0.6 0.6 0.6" directional="true" castshadow="true"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 0.1" material="floor" contype="0" conaffinity="0"/>
-    <geom name="table" type="box" pos="0 0 -0.02" size="{TABLE_HALF} {TABLE_HALF} 0.02" material="table"/>
+    <geom name="table" type="box" pos="0 0 -0.02" size="{TABLE_HALF} {TABLE_HALF} 0.02" material="table"
+          solref="{PAD_SOLREF}" solimp="{PAD_SOLIMP}" solmix="{TABLE_SOLMIX}"/>
     <geom name="table_leg" type="box" pos="0 0 -0.4" size="0.05 0.05 0.36" material="gripper_dark" contype="0" conaffinity="0"/>
     <camera name="front" pos="{cam}" xyaxes="{front_xyaxes}" fovy="{FRONT_CAMERA_FOVY}"/>
     {_GRIPPER_XML}

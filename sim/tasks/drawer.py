@@ -33,6 +33,9 @@ CLOSED_THRESHOLD = 0.012
 TAPE_RADIUS = 0.028
 TAPE_HALF_HEIGHT = 0.012
 TAPE_MASS = 0.05
+# sliding, torsional, rolling (m); condim 6 so the rolling term acts: a roll tipped on its side and pushed
+# at 0.3 m/s stops within ~20 cm (rolling freely, it went 1.3 m, off the table)
+TAPE_FRICTION = "0.9 0.01 0.001"
 TAPE_SPAWN_X = (0.14, 0.24)  # |x| range, on either side of the drawer
 TAPE_SPAWN_Y = (-0.22, 0.0)
 INITIAL_DRAWER_TRAVEL = (0.0, 0.01)
@@ -87,7 +90,7 @@ _TAPE_XML = f"""
     <body name="tape" pos="0.2 -0.1 {TAPE_HALF_HEIGHT}">
       <freejoint name="tape"/>
       <geom name="tape" type="cylinder" size="{TAPE_RADIUS} {TAPE_HALF_HEIGHT}" mass="{TAPE_MASS}" material="tape"
-            friction="0.9 0.01 0.0005" condim="4"/>
+            friction="{TAPE_FRICTION}" condim="6"/>
       <geom name="tape_core" type="cylinder" size="{TAPE_RADIUS * 0.6} {TAPE_HALF_HEIGHT + 0.0005}" material="tape_core"
             contype="0" conaffinity="0" mass="0"/>
     </body>"""
