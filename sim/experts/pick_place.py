@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim import geometry
-from sim.experts.base import Expert, Style
+from sim.experts.base import YAW_TOLERANCE, Expert, Style
 from sim.physics import FIRST_TASK_GROUP
 from sim.spec import MAX_WIDTH
 from sim.tasks.base import MIN_GRASP_HEIGHT, Stage, Task
@@ -31,6 +31,7 @@ SLIDE_PRESS = 0.004  # m the pad tips press into the object's top while dragging
 SLIDE_DISTANCE = 0.05  # m the pressed pads travel away from the obstacle
 SLIDE_HOVER = 0.03  # m above the object's top the pads travel to the press point
 WEDGED_RELEASE_STEPS = 6  # extra steps, fully open, for an object still between the pads after release
+POISED_XY = 0.01  # m: a fresh pick this close over its target, open and turned to it, descends at once
 
 
 class PickExpert(Expert):
@@ -62,6 +63,8 @@ class PickExpert(Expert):
             self.set_phase("lift")
         if self.phase in self.SLIDE_PHASES:
             self._slide(obj)
+        if self.phase == "" and self._poised_over(obj, ee):
+            self.set_phase("descend")
         if self.phase in ("", "clear"):
             self._clear(obj, ee)
         if self.phase == "approach":
@@ -103,6 +106,20 @@ class PickExpert(Expert):
                 self._noise["lift_z"] = np.array([max(obj[2] + LIFT_HEIGHT, task.travel_height())])
             self.set_goal(np.array([self.cmd_pos[0], self.cmd_pos[1], float(self._noise["lift_z"][0])]),
                           width=0.0)
+
+    def _poised_over(self, obj: np.ndarray, ee: np.ndarray) -> bool:
+        """Open, over the target and turned to its grasp: a demonstrator goes straight down from here.
+
+        Clearing first would rise out of the very states the descent then passes through, and a policy
+        learning from both demos would see one state mean "up" in one and "down" in the other (a pick
+        skill from such a start oscillated and drifted off the cube). Only a fresh pick: a re-clear after
+        a blocked descent or a missed grasp must still rise.
+        """
+        task, target = self.task, self.stage.target
+        width = min(task.grasp_width(target) + OPEN_MARGIN, MAX_WIDTH) - 0.01
+        yaw_error = geometry.wrap_angle(task.grasp_yaw(target, self.cmd_yaw) - self.cmd_yaw)
+        return bool(np.linalg.norm(obj[:2] - ee[:2]) < POISED_XY and task.physics.width() > width
+                    and ee[2] > task.grasp_height(target) and abs(yaw_error) < YAW_TOLERANCE)
 
     def _clear(self, obj: np.ndarray, ee: np.ndarray) -> None:
         """Open and rise vertically until clear of everything, then approach."""

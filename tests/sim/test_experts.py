@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from sim.env import Env
+from sim.experts.compose import make_stage_expert
 from sim.experts.perturb import FAULTS
 from sim.experts.rollout import expert_success_rate, run_skill_demo, run_task_demo
 from sim.registry import TASKS
+from sim.spec import MAX_WIDTH
 
 FAST_TASK_SEEDS = 10
 FAST_SKILL_SEEDS = 4
@@ -121,3 +123,22 @@ def test_a_push_cannot_be_released_so_it_is_aborted():
 
     info = make_stage_start(Env("drawer", cameras=()), 2, seed=2, fault="early_release")
     assert info["fault"] == "abort"
+
+
+@pytest.mark.parametrize(("beside", "rises"), [(0.0, False), (0.03, True)])
+def test_a_fresh_pick_right_over_its_cube_goes_straight_down(beside, rises):
+    # Rising first would make "open, over the cube" mean "up" at a start and "down" mid-descent.
+    env = Env("stack3", cameras=())
+    env.reset(seed=0)
+    red = env.task.object_position("red")
+    action = env.hold_action()
+    action[:3] = red + np.array([beside, 0.0, 0.07])
+    action[3:6] = (0.0, 0.0, env.task.grasp_yaw("red", 0.0))
+    action[6] = MAX_WIDTH
+    for _ in range(40):
+        env.step(action)
+    expert = make_stage_expert(env.task, 0, np.random.default_rng(0))
+    z = env.physics.ee_pos()[2]
+    moves = [expert.act()[2] - z for _ in range(10)]
+    first = next(m for m in moves if abs(m) > 1e-3)
+    assert (first > 0) == rises
