@@ -30,6 +30,7 @@ PAD_SOLIMP = "0.95 0.99 0.001"
 # The table is as stiff as the pads, and its solmix makes its solref / solimp (not the object's soft
 # defaults) those of every table contact: a pad pressing an object down squeezed a 50 g tape roll 2 cm
 # into the table, and the wedged roll then shot out at ~3 m/s, off the table. Friction still mixes by max.
+# The cost: a pad landing on a light object's rim at full speed can flip it up (the weld has no force limit).
 TABLE_SOLMIX = 1000.0
 FRONT_CAMERA_POS = np.array([0.72, 0.0, 0.7])
 FRONT_CAMERA_TARGET = np.array([0.0, 0.0, 0.06])
