@@ -19,6 +19,8 @@ from sim.spec import MAX_WIDTH
 FAST_TASK_SEEDS = 10
 FAST_SKILL_SEEDS = 4
 SLOW_SEEDS = 100
+# 100 Coffee demos take 5-8 min on a busy 2-core machine, past the suite's 300 s default
+SLOW_TIMEOUT_S = 1800
 TARGET_RATE = 0.95
 STAGES = [(task, i) for task, cls in sorted(TASKS.items()) for i in range(len(cls.stages))]
 
@@ -72,6 +74,7 @@ def test_task_demo_is_reproducible():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(SLOW_TIMEOUT_S)
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_full_task_expert_95_percent(task):
     rate = expert_success_rate(task, range(SLOW_SEEDS))
@@ -80,6 +83,7 @@ def test_full_task_expert_95_percent(task):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(SLOW_TIMEOUT_S)
 @pytest.mark.parametrize(("task", "stage"), STAGES)
 def test_stage_expert_95_percent_from_perturbed_starts(task, stage):
     rate = expert_success_rate(task, range(SLOW_SEEDS), stage)
