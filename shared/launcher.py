@@ -195,12 +195,16 @@ def up(argv: list[str]) -> int:
     unknown = [n for n in names if n not in SERVICES]
     if unknown:
         parser.error(f"unknown service(s) {unknown}; known: {list(SERVICES)}")
-    stop = StopSignal()
+    with StopSignal() as stop:
+        return _run_stack(args, names, stop)
+
+
+def _run_stack(args: argparse.Namespace, names: list[str], stop: StopSignal) -> int:
+    """Launch ``names``, report them live, and keep them up until ``stop`` or (``--check``) at once."""
     started = time.monotonic()
     try:
         stack, bus = launch(names, args.run_id, args.host, args.port, timeout=args.timeout)
     except StackFailed:
-        stop.close()
         return 1
     try:
         elapsed = time.monotonic() - started
@@ -220,7 +224,6 @@ def up(argv: list[str]) -> int:
     finally:
         bus.close()
         stack.stop()
-        stop.close()
         print("skillshot up: stack stopped")
 
 

@@ -6,7 +6,7 @@ signal while ``set()`` holds the Event's lock waits for that lock forever (seen 
 launcher died got two SIGTERMs in a row and hung for good, gdb showing ``on_signal`` -> ``set`` nested
 twice). Here the handler takes no lock. The C-level handler writes the signal number to a wakeup
 pipe from whichever thread the kernel picked, the main thread wakes from ``select`` on that pipe,
-and the Python-level handler only flips a flag and arms ``alarm(2)``: a kernel-level backstop that
+and the Python-level handler only flips a flag and arms ``signal.alarm``: a kernel-level backstop that
 ends the process even if its shutdown later hangs where no Python code runs.
 """
 

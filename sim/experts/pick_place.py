@@ -116,19 +116,24 @@ class PickExpert(Expert):
         a blocked descent or a missed grasp must still rise.
         """
         task, target = self.task, self.stage.target
-        width = min(task.grasp_width(target) + OPEN_MARGIN, MAX_WIDTH) - 0.01
         yaw_error = geometry.wrap_angle(task.grasp_yaw(target, self.cmd_yaw) - self.cmd_yaw)
-        return bool(np.linalg.norm(obj[:2] - ee[:2]) < POISED_XY and task.physics.width() > width
+        return bool(np.linalg.norm(obj[:2] - ee[:2]) < POISED_XY and self._opened(self._open_width())
                     and ee[2] > task.grasp_height(target) and abs(yaw_error) < YAW_TOLERANCE)
+
+    def _open_width(self) -> float:
+        """Finger opening for a descent onto the target: its size plus a margin."""
+        return self.task.grasp_width(self.stage.target) + OPEN_MARGIN
+
+    def _opened(self, width: float) -> bool:
+        return self.task.physics.width() > min(width, MAX_WIDTH) - 0.01
 
     def _clear(self, obj: np.ndarray, ee: np.ndarray) -> None:
         """Open and rise vertically until clear of everything, then approach."""
         self.set_phase("clear")
         safe_z = self.task.travel_height() - 0.03
-        width = self.task.grasp_width(self.stage.target) + OPEN_MARGIN
+        width = self._open_width()
         self.set_goal(np.array([self.cmd_pos[0], self.cmd_pos[1], max(self.cmd_pos[2], safe_z)]), width=width)
-        opened = self.task.physics.width() > min(width, MAX_WIDTH) - 0.01
-        if opened and self.at_goal(track=False):
+        if self._opened(width) and self.at_goal(track=False):
             self.set_phase("approach")
 
     def _obstacle_side(self) -> np.ndarray | None:

@@ -1,4 +1,4 @@
-"""Contacts that must stay physical: a gripper pad pressing an object down onto the table."""
+"""Contacts that must stay physical: a pad pressing the tape roll onto the table, and the roll rolling on it."""
 
 from __future__ import annotations
 
