@@ -11,7 +11,9 @@ rendered by the sim, consumed by CNN encoders):
    request) is the bus rate (targets: >= 200 Hz with state, >= 15 Hz with cameras);
 2. the same loop (:class:`ShootingLoop`) in this process on the same checkpoints and seeds, with
    the local objects in place of the bus clients (they are the same interfaces): the in-process
-   rate, and bus / in-process as the ratio of what the bus costs.
+   rate, and bus / in-process as the ratio of what the bus costs;
+3. where each side's time goes: wall ms per executed action inside each component's calls
+   (``RolloutResult.timings``: policy, critic, skills, judge, robot, audit, events).
 
 ``--quick-run`` also times ``skillshot improve --quick`` end to end (target <= 3 min).
 Prints a markdown table. The machine is shared: rates are wall time of one run each.
@@ -77,21 +79,23 @@ def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, 
                         env.task.instruction, [s.name for s in env.task.stages])
 
 
-def _in_process_rate(task: str, mode: str, state: dict, cfg: dict) -> float:
-    """The round's rollouts again, every component a local object: executed actions per second."""
-    from services.shooter.loop import ShootingParams
+def _in_process_rate(task: str, mode: str, state: dict, cfg: dict) -> tuple[float, dict[str, float]]:
+    """The round's rollouts again, every component a local object: (executed actions per second, timings)."""
+    from services.shooter.loop import ShootingParams, total_timings
     from sim.env import Env
 
     env = Env(task, cameras=() if mode == "state" else ("front", "wrist"))
     params = ShootingParams(consecutive_ok=cfg["consecutive_ok"], complete_check_every=2, audit=True)
     loop = local_loop(env, state["phases"], params, lambda *event: None)
-    steps, started = 0, time.monotonic()
+    steps, summaries, started = 0, [], time.monotonic()
     try:
         for seed in cfg["seeds"]:
-            steps += loop.run(seed).steps
+            result = loop.run(seed)
+            steps += result.steps
+            summaries.append(result.summary())
     finally:
         env.close()
-    return steps / (time.monotonic() - started)
+    return steps / (time.monotonic() - started), total_timings(summaries)
 
 
 def _quick_run(task: str, root: Path) -> float:
@@ -110,7 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rollouts", type=int, default=3, help="shooting rollouts per mode")
     parser.add_argument("--quick-run", action="store_true", help="also time `skillshot improve --quick`")
     args = parser.parse_args(argv)
-    rows = []
+    from services.shooter.loop import TIMED_COMPONENTS as COMPONENTS
+    from services.shooter.loop import total_timings
+
+    rows, breakdown = [], []
     with tempfile.TemporaryDirectory(prefix="bench-improve-") as tmp:
         for mode in [m for m in args.modes.split(",") if m]:
             print(f"{mode}: tiny improve round on a stack of processes ...", flush=True)
@@ -118,8 +125,10 @@ def main(argv: list[str] | None = None) -> int:
             collect = state["rounds"][0]["collect"]
             steps = sum(r["steps"] for r in collect["rollouts"])
             print(f"{mode}: the same rollouts in this process ...", flush=True)
-            local_hz = _in_process_rate(args.task, mode, state, cfg)
+            local_hz, local_timings = _in_process_rate(args.task, mode, state, cfg)
             rows.append((mode, steps, collect["control_hz"], local_hz))
+            breakdown.append((mode, steps, collect["wall_s"], total_timings(collect["rollouts"]), local_hz,
+                              local_timings))
         quick_s = _quick_run(args.task, Path(tmp)) if args.quick_run else None
     print(f"\n## Shooting loop, lock-step, {args.task} ({args.rollouts} rollouts per mode)\n")
     print("| observations | steps | bus (all services separate processes) | in-process | bus / in-process | target |")
@@ -129,6 +138,13 @@ def main(argv: list[str] | None = None) -> int:
         mark = "ok" if bus_hz >= target else "MISSED"
         print(f"| {mode} | {steps} | {bus_hz:.0f} Hz | {local_hz:.0f} Hz | {bus_hz / local_hz:.2f} "
               f"| >= {target:.0f} Hz ({mark}) |")
+    print("\n### Where a step's time goes (ms per executed action: bus / in-process; the critic's checks of skill "
+          "chunks overlap the robot's execution, so parts can add up to more than the total)\n")
+    print("| observations | " + " | ".join(COMPONENTS) + " | total |")
+    print("|---" * (len(COMPONENTS) + 2) + "|")
+    for mode, steps, wall_s, bus, local_hz, local in breakdown:
+        cells = [f"{1e3 * bus[c] / steps:.2f} / {1e3 * local[c] / steps:.2f}" for c in COMPONENTS]
+        print(f"| {mode} | " + " | ".join(cells) + f" | {1e3 * wall_s / steps:.2f} / {1e3 / local_hz:.2f} |")
     if quick_s is not None:
         mark = "ok" if quick_s <= QUICK_TARGET_S else "MISSED"
         print(f"\n`skillshot improve --quick --task {args.task}`: {quick_s / 60:.1f} min "

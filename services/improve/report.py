@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from services.shooter.loop import TIMED_COMPONENTS, total_timings
 from services.shooter.metrics import plateau
 
 
@@ -32,6 +33,7 @@ def rows(state: dict[str, Any]) -> list[dict[str, Any]]:
                     "statuses": statuses, "retained_segments": segments, "retained_frames": frames,
                     "collect_s": record["collect"]["wall_s"], "update_s": record["update"].get("wall_s"),
                     "eval_s": record["eval"].get("wall_s"), "control_hz": record["collect"].get("control_hz"),
+                    "steps": sum(r["steps"] for r in rollouts), "timings_s": total_timings(rollouts),
                     "audit": record["audit"]})
     return out
 
@@ -39,6 +41,19 @@ def rows(state: dict[str, Any]) -> list[dict[str, Any]]:
 def _ci(estimate: dict[str, Any]) -> str:
     low, high = estimate["ci95"]
     return f"{estimate['mean']:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def _timing_table(rounds: list[dict[str, Any]]) -> list[str]:
+    """Where the shooting rollouts' wall time went, per executed action (the critic's checks of skill
+    chunks run while the robot executes them, so the parts may add up to more than the total)."""
+    lines = ["", "## Where the shooting rollouts' time goes (ms per executed action)", "",
+             "| round | " + " | ".join(TIMED_COMPONENTS) + " | total |", "|---" * (len(TIMED_COMPONENTS) + 2) + "|"]
+    for r in rounds:
+        if not r["steps"]:
+            continue
+        cells = [f"{1e3 * r['timings_s'][c] / r['steps']:.2f}" for c in TIMED_COMPONENTS]
+        lines.append(f"| {r['round']} | " + " | ".join(cells) + f" | {1e3 * r['collect_s'] / r['steps']:.2f} |")
+    return lines
 
 
 def write(state: dict[str, Any], config: dict[str, Any], out: Path) -> dict[str, Any]:
@@ -125,6 +140,7 @@ def _markdown(results: dict[str, Any], config: dict[str, Any]) -> str:
                   f"accuracy {format_rate(trig['accuracy'])}, precision {format_rate(trig['precision'])}, recall {format_rate(trig['recall'])}, "
                   f"failures caught within a horizon {format_rate(trig['failures_caught'])}, "
                   f"false-alarm episodes {format_rate(trig['false_alarm_episodes'])}."]
+    lines += _timing_table(table[1:])
     lines += ["", "## Wall-clock per phase (s)", "", "| phase | s |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in results["phase_wall_s"].items() if v is not None]
     return "\n".join(lines) + "\n"

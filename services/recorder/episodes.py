@@ -7,8 +7,9 @@ order). The assembler therefore keys everything on (episode, step, segment):
 * ``episode_start`` (data: ``task``, ``kind``, optional ``round``, ``policy_checkpoint``,
   ``meta``) opens an episode; frames of an episode not yet started wait.
 * A frame inside a repair segment (``frame.segment >= 0``) waits for that segment's
-  ``verify`` event (data: ``segment``, ``accepted``); frames behind it wait too, so rows
-  stay in step order. A segment still without a verdict at ``episode_end`` was never
+  ``verify`` event (data: ``segment``, ``accepted``, ``checks``); frames behind it wait too,
+  so rows stay in step order. The critic scores a skill chunk while it executes, so its frames
+  come unscored and take their value from ``checks`` (``[start step, actions, value]`` each). A segment still without a verdict at ``episode_end`` was never
   verified (events are ordered): it is recorded as rejected.
 * ``episode_end`` (data: ``frames`` = steps executed, ``outcome``, optional ``judge_verdict``)
   commits once that many frames were added; if they do not all arrive within
@@ -26,7 +27,7 @@ import collections
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from services.recorder.features import frame_row
@@ -83,6 +84,9 @@ class EpisodeAssembler:
         self.ends: dict[int, dict[str, Any]] = {}
         self.discards: set[int] = set()
         self.verdicts: dict[tuple[int, int], bool] = {}
+        # (episode, step) -> the critic's value of the skill chunk that step executed: skill frames come
+        # unscored from the sim (the check runs while the chunk executes) and are labelled from the verdict
+        self.check_values: dict[tuple[int, int], float] = {}
         self.current: _Open | None = None
         self.closed: set[int] = set()  # committed or discarded: late frames of these are dropped
         self.event_log: dict[int, list[dict[str, Any]]] = {}  # every decision, kept in the episode's meta
@@ -103,11 +107,29 @@ class EpisodeAssembler:
             self.starts[ep] = data
         elif event.kind == "verify" and "segment" in data:
             self.verdicts[(ep, int(data["segment"]))] = bool(data.get("accepted", False))
+            self._note_checks(ep, data.get("checks") or ())
         elif event.kind == "episode_end":
             self.ends[ep] = {**data, "_seen": self.clock()}
         elif event.kind == "discard":
             self.discards.add(ep)
         self.drain()
+
+    def _note_checks(self, episode: int, checks: Any) -> None:
+        for check in checks:
+            try:
+                start, actions, value = int(check[0]), int(check[1]), float(check[2])
+            except (TypeError, ValueError, IndexError):
+                log.warning("robot %s episode %d: ignoring a malformed check %r in a verify event",
+                            self.robot_id, episode, check)
+                continue
+            for step in range(start, start + actions):
+                self.check_values[(episode, step)] = value
+
+    def _labelled(self, frame: Frame) -> Frame:
+        if frame.value is not None or frame.segment < 0:
+            return frame
+        value = self.check_values.get((frame.observation.episode, frame.observation.step))
+        return frame if value is None else replace(frame, value=value)
 
     def frames_lost(self, count: int) -> None:
         """The recorder could not keep up and lost ``count`` frames of this robot."""
@@ -145,7 +167,7 @@ class EpisodeAssembler:
                 verdict = False
                 log.warning("robot %s episode %d segment %d ended without a verdict: recorded as rejected",
                             self.robot_id, cur.episode, frame.segment)
-            self.sink.add_frame(frame_row(frame, verdict or False))
+            self.sink.add_frame(frame_row(self._labelled(frame), verdict or False))
             self.frames.popleft()
             cur.added += 1
             self.stats.frames_written += 1
@@ -225,6 +247,7 @@ class EpisodeAssembler:
         self.ends.pop(episode, None)
         self.discards.discard(episode)
         self.verdicts = {k: v for k, v in self.verdicts.items() if k[0] != episode}
+        self.check_values = {k: v for k, v in self.check_values.items() if k[0] != episode}
         self.current = None
 
     @property

@@ -3,7 +3,7 @@
 The task policy acts; at every chunk boundary the critic scores the observation with the
 proposed chunk. ``V < tau`` triggers a trial: the judge selects the stage needing repair
 (its designated skill), the skill takes control from the current state with the critic
-monitoring it, and after ``consecutive_ok`` non-negative checks or ``max_skill_actions``
+monitoring it (scoring each chunk while the robot executes it), and after ``consecutive_ok`` non-negative checks or ``max_skill_actions``
 executed actions the judge verifies the repair. Accepted: the policy resumes. Rejected: the
 same skill retries from where it is; more than ``max_retries`` retries discard the rollout.
 When the rollout ends (time limit, or an early completion check) the judge decides whether the
@@ -18,7 +18,11 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections.abc import Callable
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -33,6 +37,9 @@ log = logging.getLogger("skillshot.shooter")
 STATUSES = ("complete", "incomplete", "discarded", "failed-infrastructure")
 EventSink = Callable[[str, int, int, dict[str, Any]], None]  # (kind, episode, step, data)
 AUDITED_EVENTS = ("select", "verify", "complete")
+# What a rollout's wall time is spent in (RolloutResult.timings); the critic's skill checks overlap the robot's
+# execution of the chunk they score, so the parts can add up to more than the rollout's wall time.
+TIMED_COMPONENTS = ("policy", "critic", "skills", "judge", "robot", "audit", "events")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +91,9 @@ class RolloutResult:
     retries: int = 0
     segments: list[Segment] = dataclasses.field(default_factory=list)
     error: str | None = None
+    # Wall seconds inside each component's calls (policy, critic, skills, judge, robot, events): where a
+    # rollout's time goes, local or across the bus.
+    timings: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def accepted_segments(self) -> list[Segment]:
@@ -92,6 +102,15 @@ class RolloutResult:
     def summary(self) -> dict[str, Any]:
         return {**{k: v for k, v in dataclasses.asdict(self).items() if k != "segments"},
                 "segments": [dataclasses.asdict(s) for s in self.segments]}
+
+
+def total_timings(summaries: list[dict[str, Any]]) -> dict[str, float]:
+    """Per-component wall seconds summed over rollout summaries (:meth:`RolloutResult.summary`)."""
+    total = dict.fromkeys(TIMED_COMPONENTS, 0.0)
+    for summary in summaries:
+        for component, seconds in summary.get("timings", {}).items():
+            total[component] = total.get(component, 0.0) + seconds
+    return total
 
 
 class _Discard(Exception):
@@ -110,6 +129,15 @@ class _Rollout:
     retries: int = 0
     chunks: int = 0
     segments: list[Segment] = dataclasses.field(default_factory=list)
+    timings: defaultdict[str, float] = dataclasses.field(default_factory=lambda: defaultdict(float))
+
+    @contextmanager
+    def timed(self, component: str) -> Iterator[None]:
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[component] += time.perf_counter() - started
 
 
 class ShootingLoop:
@@ -131,20 +159,29 @@ class ShootingLoop:
         return {"cameras": obs.cameras, "state": obs.state, "instruction": self.instruction}
 
     def _ask(self, question: str, ro: _Rollout, stage: int | None = None, skill: str | None = None) -> JudgeVerdict:
-        return self.judge.ask(JudgeRequest(question=question, robot_id=self.robot.robot_id,
-                                           instruction=self.instruction, stages=tuple(self.stages),
-                                           skills=self._skill_list, cameras=ro.obs.cameras, stage=stage, skill=skill))
+        with ro.timed("judge"):
+            return self.judge.ask(JudgeRequest(question=question, robot_id=self.robot.robot_id,
+                                               instruction=self.instruction, stages=tuple(self.stages),
+                                               skills=self._skill_list, cameras=ro.obs.cameras, stage=stage,
+                                               skill=skill))
 
     def _event(self, event_kind: str, ro: _Rollout, **data: Any) -> None:
         if self.params.audit and event_kind in AUDITED_EVENTS:
-            truth = self.robot.state()
+            with ro.timed("audit"):
+                truth = self.robot.state()
             data["truth"] = {"stage_index": truth["stage_index"], "predicates": truth["stage_predicates"],
                              "success": truth["success"]}
-        self.emit(event_kind, ro.episode, ro.step, data)
+        with ro.timed("events"):
+            self.emit(event_kind, ro.episode, ro.step, data)
+
+    def _value(self, ro: _Rollout, obs: dict[str, Any], chunk: np.ndarray) -> float:
+        with ro.timed("critic"):
+            return self.critic.value(obs, chunk)
 
     def _execute(self, ro: _Rollout, actions: np.ndarray, source: str, value: float | None,
                  segment: int = -1, stage: int = -1) -> None:
-        result: StepResult = self.robot.step(actions, source=source, segment=segment, value=value, stage=stage)
+        with ro.timed("robot"):
+            result: StepResult = self.robot.step(actions, source=source, segment=segment, value=value, stage=stage)
         ro.obs, ro.step, ro.done = result.observation, ro.step + result.applied, result.done
 
     # --- the loop --------------------------------------------------------------------------
@@ -174,7 +211,8 @@ class ShootingLoop:
             self._event("infrastructure_failure", ro, error=error)
             self._event("discard", ro, reason=error)
         result = RolloutResult(seed=seed, episode=ro.episode, status=status, steps=ro.step, judge_complete=complete,
-                               triggers=ro.triggers, retries=ro.retries, segments=ro.segments, error=error)
+                               triggers=ro.triggers, retries=ro.retries, segments=ro.segments, error=error,
+                               timings={k: round(v, 4) for k, v in ro.timings.items()})
         if status in ("complete", "incomplete"):
             self._event("episode_end", ro, frames=ro.step, judge_verdict={"complete": complete},
                         outcome={"success": complete, "status": status, "triggers": ro.triggers,
@@ -185,8 +223,9 @@ class ShootingLoop:
         p = self.params
         while not ro.done:
             obs = self._obs(ro.obs)
-            chunk = np.asarray(self.policy.sample(obs), np.float32)
-            value = self.critic.value(obs, chunk) if p.shoot else None
+            with ro.timed("policy"):
+                chunk = np.asarray(self.policy.sample(obs), np.float32)
+            value = self._value(ro, obs, chunk) if p.shoot else None
             if value is not None and value < p.tau:
                 ro.triggers += 1
                 self._event("trigger", ro, value=float(value))
@@ -211,32 +250,50 @@ class ShootingLoop:
         return verdict.answer
 
     def _repair(self, ro: _Rollout, stage: int, skill: str) -> None:
-        """Shoot ``skill`` until the judge accepts the repair, time runs out, or the budget is spent."""
+        """Shoot ``skill`` until the judge accepts the repair, time runs out, or the budget is spent.
+
+        A skill chunk executes whatever its check says (the check only counts towards ``consecutive_ok``),
+        so the critic scores it while the robot runs it, as a monitor beside a real arm would: the two
+        services work in parallel instead of in turn. The checks' values reach the recorder in the
+        ``verify`` event (``checks``: ``[start step, actions, value]`` per chunk), which the skill's frames
+        wait for anyway.
+        """
         p = self.params
-        while not ro.done:
-            segment = Segment(index=len(ro.segments), skill=skill, stage=stage, start=ro.step)
-            ro.segments.append(segment)
-            self._event("skill_start", ro, segment=segment.index, skill=skill, stage=stage)
-            executed, ok_streak = 0, 0
-            while executed < p.max_skill_actions and not ro.done:
-                obs = self._obs(ro.obs)
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="critic") as monitor:
+            while not ro.done:
+                segment = Segment(index=len(ro.segments), skill=skill, stage=stage, start=ro.step)
+                ro.segments.append(segment)
+                self._event("skill_start", ro, segment=segment.index, skill=skill, stage=stage)
+                checks = self._run_skill(ro, monitor, segment, skill)
+                segment.end = ro.step
+                verdict = self._ask("verify", ro, stage=stage, skill=skill)
+                segment.accepted = bool(verdict.answer)
+                self._event("verify", ro, segment=segment.index, accepted=segment.accepted, skill=skill, stage=stage,
+                            reason=verdict.reason, safe_default=verdict.safe_default, checks=checks)
+                if segment.accepted:
+                    self._event("handback", ro, segment=segment.index)
+                    return
+                ro.retries += 1
+                if ro.retries > p.max_retries:
+                    raise _Discard
+                self._event("retry", ro, segment=segment.index, retries=ro.retries)
+
+    def _run_skill(self, ro: _Rollout, monitor: ThreadPoolExecutor, segment: Segment,
+                   skill: str) -> list[list[float]]:
+        """One trial: skill chunks until ``consecutive_ok`` non-negative checks, the budget, or the time limit."""
+        p = self.params
+        executed, ok_streak, checks = 0, 0, []
+        while executed < p.max_skill_actions and not ro.done:
+            obs = self._obs(ro.obs)
+            with ro.timed("skills"):
                 chunk = np.asarray(self.skills.sample(skill, obs), np.float32)
-                value = self.critic.value(obs, chunk)
-                ok_streak = ok_streak + 1 if value >= p.tau else 0
-                n = min(p.skill_exec, p.max_skill_actions - executed)
-                self._execute(ro, chunk[:n], skill, value, segment=segment.index, stage=stage)
-                executed += n
-                if ok_streak >= p.consecutive_ok:
-                    break
-            segment.end = ro.step
-            verdict = self._ask("verify", ro, stage=stage, skill=skill)
-            segment.accepted = bool(verdict.answer)
-            self._event("verify", ro, segment=segment.index, accepted=segment.accepted, skill=skill, stage=stage,
-                        reason=verdict.reason, safe_default=verdict.safe_default)
-            if segment.accepted:
-                self._event("handback", ro, segment=segment.index)
-                return
-            ro.retries += 1
-            if ro.retries > p.max_retries:
-                raise _Discard
-            self._event("retry", ro, segment=segment.index, retries=ro.retries)
+            check = monitor.submit(self._value, ro, obs, chunk)
+            n, start = min(p.skill_exec, p.max_skill_actions - executed), ro.step
+            self._execute(ro, chunk[:n], skill, None, segment=segment.index, stage=segment.stage)
+            value = check.result()
+            checks.append([start, ro.step - start, float(value)])
+            ok_streak = ok_streak + 1 if value >= p.tau else 0
+            executed += n
+            if ok_streak >= p.consecutive_ok:
+                break
+        return checks

@@ -80,6 +80,21 @@ def test_frames_before_start_and_verdict_after_frames(setup):
     assert [e["kind"] for e in events] == ["episode_start", "verify", "episode_end"]
 
 
+def test_skill_frames_take_their_value_from_the_verdicts_checks(setup):
+    assembler, _, root, writers = setup
+    assembler.on_event(event(0, "episode_start", task="t", kind="shooting"))
+    for f in shooting_episode(0):
+        assembler.on_frame(f)
+    # two checks cover steps 4-5 and 6; a malformed one is logged and ignored, not fatal
+    assembler.on_event(event(0, "verify", segment=0, accepted=True, checks=[[4, 2, -0.25], [6, 1, 0.5], ["x"]]))
+    assembler.on_event(event(0, "episode_end", frames=10, outcome={"success": True}))
+    writers["w"].close()
+    values = DatasetReader(root).load_episode(0, images=False)["value"]
+    assert list(values[4:7]) == pytest.approx([-0.25, -0.25, 0.5])
+    assert values[0] == pytest.approx(0.4) and np.isnan(values[1]) and np.isnan(values[7])
+    assert not assembler.check_values  # forgotten with the episode
+
+
 def test_end_before_last_frames_waits_for_them(setup):
     assembler, _, root, writers = setup
     frames = shooting_episode(0)

@@ -1,5 +1,8 @@
 """The shooting state machine against scripted policy, critic, judge and skills on a real sim."""
 
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -98,6 +101,50 @@ def test_trigger_select_accept_handback(robot):
     (segment,) = result.segments
     assert (segment.skill, segment.stage, segment.start, segment.end, segment.accepted) == ("pick_red", 0, 0, 8, True)
     assert result.status == "complete" and result.steps == 80
+
+
+class RobotWatchingCritic:
+    """A critic that records whether the robot began executing a chunk while it scored one."""
+
+    def __init__(self, robot, values):
+        self.robot, self.values, self.overlapped = robot, list(values), []
+
+    def value(self, obs, chunk):
+        if not self.values:
+            return 0.5  # the policy's checks after the handback: nothing to watch
+        self.robot.scoring.set()
+        self.overlapped.append(self.robot.stepping.wait(timeout=2.0))
+        return self.values.pop(0)
+
+
+class RendezvousRobot(SimRobot):
+    """A sim robot whose chunk waits (briefly) for a critic to be scoring before it executes."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.stepping, self.scoring = threading.Event(), threading.Event()
+
+    def step(self, actions, *args, **kwargs):
+        self.stepping.set()
+        try:
+            self.scoring.wait(timeout=0.5)
+            self.scoring.clear()
+            time.sleep(0.05)  # the critic, already scoring, sees the chunk under way
+            return super().step(actions, *args, **kwargs)
+        finally:
+            self.stepping.clear()
+
+
+def test_the_critic_scores_a_skill_chunk_while_the_robot_executes_it():
+    robot = RendezvousRobot("r0", Env("stack3", cameras=(), time_limit_s=8.0))
+    critic = RobotWatchingCritic(robot, [-0.4, -0.1, 0.3, 0.2])
+    loop, events = make_loop(robot, critic, ScriptedJudge(verify=[True]), consecutive_ok=2, skill_exec=4)
+    result = loop.run(seed=0)
+    # the trigger check of the policy's chunk runs before anything moves; the skill's checks overlap
+    assert critic.overlapped[0] is False and all(critic.overlapped[1:4])
+    (verify,) = [data for kind, _, data in events if kind == "verify"]
+    assert verify["checks"] == [[0, 4, -0.1], [4, 4, 0.3], [8, 4, 0.2]]
+    assert result.segments[0].end == 12 and result.timings["critic"] > 0 and result.timings["robot"] > 0
 
 
 def test_rejected_trial_retries_the_same_skill(robot):
