@@ -5,7 +5,9 @@ import signal
 
 import pytest
 
-from shared.dataset import validate
+import numpy as np
+
+from shared.dataset import DatasetReader, validate
 
 TINY = ["--task", "drawer", "--rounds", "2", "--demos", "2", "--skill-demos", "2", "--labelled-rollouts", "3",
         "--rollouts", "2", "--eval-episodes", "2", "--policy-steps", "20", "--skill-steps", "20",
@@ -38,11 +40,17 @@ def test_tiny_improve_survives_a_kill_and_resumes_to_a_valid_report(processes, t
         assert row["audit"]["completion_checks"] >= statuses["complete"] + statuses["incomplete"]
     report = (out / "report.md").read_text()
     assert "| initial |" in report and "Audit against sim ground truth" in report
+    assert "time goes (ms per executed action)" in report
     assert (out / "unaided.png").stat().st_size > 0
     for k in (0, 1):
         dataset = out / "datasets" / "improve" / f"round-{k}" / "r0"
         if (dataset / "meta" / "info.json").exists():  # rollouts that were all discarded leave none
             assert validate(dataset).ok
+            reader = DatasetReader(dataset)
+            for index in range(len(reader.episodes)):
+                frames = reader.load_episode(index, images=False)
+                # skill frames come unscored from the sim and take the critic's check from the verify event
+                assert np.isfinite(frames["value"][frames["intervention"]]).all()
 
     # `skillshot eval` of the final checkpoint, in-process on the same evaluation scenes
     final = results["rounds"][-1]["checkpoint"]
