@@ -97,11 +97,13 @@ def _ms(samples: list[float]) -> tuple[float, float]:
     return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
 
 
-def skill_success(task: str, checkpoint: str, seeds: int = 20) -> dict[str, tuple[object, object]]:
+def skill_success(task: str, checkpoint: str, seeds: int = 20,
+                  only: tuple[str, ...] = ()) -> dict[str, tuple[object, object]]:
     """Each skill from perturbed / failure starts, executed as the shooter runs it (``skill_exec`` actions
     per chunk): (reached, held) bootstrap estimates. Reached: its stage's predicate within M actions. Held:
     the predicate still true after the skill kept control for another c x skill_exec actions -- the critic's
     c consecutive checks before the judge verifies a repair, which a skill that drifts after finishing fails.
+    ``only``: the stages to measure (a library of some skills); empty: every stage of the task.
     """
     library = load_checkpoint(checkpoint, kind="skill")
     params = ShootingParams()
@@ -109,6 +111,8 @@ def skill_success(task: str, checkpoint: str, seeds: int = 20) -> dict[str, tupl
     env = Env(task, cameras=())
     out = {}
     for index, stage in enumerate(env.task.stages):
+        if only and stage.name not in only:
+            continue
         skill = library.for_skill(stage.name)
         reached, held = [], []
         for seed in range(800_000, 800_000 + seeds):

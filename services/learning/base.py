@@ -31,7 +31,7 @@ from services.learning.features import (
     observation_to_features,
 )
 from services.learning.normalize import Normalizer, Stats
-from services.learning.text import TextTable
+from services.learning.text import TextStandardizer, TextTable
 
 
 class LearnedModel(nn.Module, ABC):
@@ -57,6 +57,7 @@ class LearnedModel(nn.Module, ABC):
         self.normalizer = Normalizer(dims, modes={ACTION: config.action_norm, RELATIVE_ACTION: config.action_norm})
         self.obs_encoder = ObservationEncoder(config)
         self.text_table = TextTable(config.text_encoder, config.text_dim)
+        self.text_standardizer = TextStandardizer(config.text_dim) if config.text_norm == "standardize" else None
         # Provenance, filled in by save/load: which checkpoint these weights are, and which they came from.
         self.checkpoint_id: str | None = None
         self.parent_checkpoint_id: str | None = None
@@ -89,6 +90,14 @@ class LearnedModel(nn.Module, ABC):
 
     def set_stats(self, stats: Stats) -> None:
         self.normalizer.set_stats(stats)
+
+    def fit_text(self, texts: Sequence[str]) -> None:
+        """Fit the text standardiser (if the config has one) on the distinct strings of a fresh model's data."""
+        if self.text_standardizer is not None:
+            if not texts:
+                raise ValueError("text_norm 'standardize' needs the training strings; the data gave none")
+            embeddings, _ = self.text_table.lookup(sorted(set(texts)))
+            self.text_standardizer.fit(embeddings.to(self.device))
 
     @property
     def device(self) -> torch.device:
@@ -135,7 +144,10 @@ class LearnedModel(nn.Module, ABC):
             derived = self._noisy(derived_state_features(self.config, raw_proprio, raw_objects), augment_rng)
         images = {name: self.tensor(batch[image_key(name)], torch.uint8) for name in self.obs_encoder.cameras}
         embeddings, index = self.text_table.lookup(list(batch[TASK]))
-        text = embeddings.to(self.device), index.to(self.device)
+        embeddings = embeddings.to(self.device)
+        if self.text_standardizer is not None:
+            embeddings = self.text_standardizer(embeddings)
+        text = embeddings, index.to(self.device)
         return self.obs_encoder(proprio, objects, images, text, augment_rng if self.config.image_shift else None,
                                 derived)
 

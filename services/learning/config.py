@@ -14,6 +14,7 @@ from typing import Any, ClassVar, Self
 
 OBS_MODES = ("state", "rgb", "rgb+state")
 TEXT_ENCODERS = ("minilm", "hashed")
+TEXT_NORMS = ("none", "standardize")
 ACTION_NORMS = ("mean_std", "min_max")
 
 
@@ -57,7 +58,7 @@ class ModelConfig(JsonConfig):
 
     # Fields added after checkpoints were first written, with the behaviour those checkpoints were trained with.
     LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"relative_actions": False, "supervise_padding": False,
-                                                 "yaw_features": False}
+                                                 "yaw_features": False, "text_norm": "none"}
 
     # Which observation parts feed the encoder: "state" (proprio + object state MLP), "rgb" (a small
     # CNN per camera + proprio) or "rgb+state" (both). The rgb config never sees privileged object state.
@@ -117,6 +118,13 @@ class ModelConfig(JsonConfig):
     text_encoder: str = "minilm"
     # Text embedding width; all-MiniLM-L6-v2 gives 384, the hashed encoder is built to the same width.
     text_dim: int = 384
+    # "standardize": centre the embedding on the mean of the strings the model was first trained on and scale
+    # their spread to unit RMS per dimension (an affine map kept in the checkpoint, so unseen strings still land
+    # among their neighbours). Unit-norm sentence vectors of "pick up the red cube" and "pick up the blue cube"
+    # differ by ~0.02 per dimension, which a multi-skill model separates slowly: measured on Stack-3 (3,000 x
+    # 256, 40 perturbed starts), pick_blue 0.62 in the four-skill library against 0.95 trained alone.
+    # "none": the raw embedding. None: the model kind decides (skills standardise, task policies do not).
+    text_norm: str | None = None
     # Euler steps from noise (t = 1) to actions (t = 0) at inference.
     num_inference_steps: int = 10
     # t ~ Beta(alpha, beta) during training (pi0: Beta(1.5, 1), more weight on noisy times).
@@ -144,6 +152,8 @@ class ModelConfig(JsonConfig):
     def __post_init__(self) -> None:
         _require(self.obs_mode in OBS_MODES, f"obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
         _require(self.text_encoder in TEXT_ENCODERS, f"text_encoder must be one of {TEXT_ENCODERS}, got {self.text_encoder!r}")
+        _require(self.text_norm is None or self.text_norm in TEXT_NORMS,
+                 f"text_norm must be one of {TEXT_NORMS}, got {self.text_norm!r}")
         _require(self.action_norm in ACTION_NORMS, f"action_norm must be one of {ACTION_NORMS}, got {self.action_norm!r}")
         for name in ("proprio_dim", "action_dim", "horizon", "cond_dim", "hidden_dim", "num_layers",
                      "time_embed_dim", "text_dim", "num_inference_steps", "cnn_keypoints"):

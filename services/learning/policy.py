@@ -72,7 +72,7 @@ class FlowPolicy(LearnedModel, ChunkPolicy):
     kind = "policy"
     config_class = ModelConfig
     # A task policy keeps absolute world targets: TCP-relative chunks and yaw features measured no gain for it.
-    kind_defaults = {"relative_actions": False, "yaw_features": False}
+    kind_defaults = {"relative_actions": False, "yaw_features": False, "text_norm": "none"}
 
     def __init__(self, config: ModelConfig):
         super().__init__(config)
@@ -135,8 +135,9 @@ class SkillModel(FlowPolicy):
     kind = "skill"
     # A skill demo ends when its stage is done and the gripper is clear: staying put is what follows.
     holds_after_end = True
-    # From perturbed starts TCP-relative chunks and yaw features lifted skill success (ModelConfig).
-    kind_defaults = {"relative_actions": True, "yaw_features": True}
+    # From perturbed starts TCP-relative chunks, yaw features and standardised descriptions lifted skill
+    # success (ModelConfig).
+    kind_defaults = {"relative_actions": True, "yaw_features": True, "text_norm": "standardize"}
 
     def __init__(self, config: ModelConfig, skills: Mapping[str, str] | None = None):
         super().__init__(config)

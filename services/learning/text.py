@@ -28,6 +28,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 import torch
+from torch import nn
 
 MINILM_DIM = 384
 
@@ -161,3 +162,26 @@ class TextTable:
         texts = self.texts
         matrix = torch.cat([self._vectors[t] for t in texts]) if texts else torch.zeros(0, self.dim)
         return texts, matrix
+
+
+class TextStandardizer(nn.Module):
+    """The affine map of ``text_norm="standardize"``: ``(embedding - center) * scale``.
+
+    Fitted once, on the distinct strings a fresh model is trained on (:meth:`fit`), and saved with the weights;
+    a fine-tune keeps its parent's map, so old and new strings stay in one space.
+    """
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.register_buffer("center", torch.zeros(dim))
+        self.register_buffer("scale", torch.ones(()))
+
+    def fit(self, embeddings: torch.Tensor) -> None:
+        """``embeddings`` ``[U, dim]`` of the distinct training strings; one string leaves the scale at 1."""
+        center = embeddings.mean(0)
+        rms = float((embeddings - center).square().mean().sqrt())
+        self.center.copy_(center)
+        self.scale.fill_(1.0 / rms if rms > 1e-6 else 1.0)
+
+    def forward(self, embeddings: torch.Tensor) -> torch.Tensor:
+        return (embeddings - self.center) * self.scale

@@ -156,7 +156,18 @@ def _build_fresh(kind: str, config: ModelConfig, stats: Stats | None, dataset: W
     torch.manual_seed(seed)
     model = MODEL_KINDS[kind].from_parts(config, model_extra or {})
     model.set_stats(stats)
+    if config.text_norm == "standardize":
+        model.fit_text(_training_strings(dataset, model_extra or {}))
     return model
+
+
+def _training_strings(dataset: WindowDataset, model_extra: Mapping[str, Any]) -> list[str]:
+    """The instructions a fresh model is trained on: the in-memory windows' own, else a skill library's
+    descriptions (what its windows are labelled with)."""
+    tasks = getattr(dataset, "tasks", None)
+    if tasks is not None:
+        return sorted(set(np.asarray(tasks).tolist()))
+    return sorted(set((model_extra.get("skills") or {}).values()))
 
 
 def ema_decay_at(step: int, decay: float) -> float:

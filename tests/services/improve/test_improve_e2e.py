@@ -3,9 +3,8 @@
 import json
 import signal
 
-import pytest
-
 import numpy as np
+import pytest
 
 from shared.dataset import DatasetReader, validate
 

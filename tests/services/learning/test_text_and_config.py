@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 from learning_helpers import make_windows, quick_train_config, small_config
 
 from services.learning import ModelConfig, TrainConfig, ValueModelConfig, load_checkpoint, train
@@ -98,3 +99,35 @@ def test_torch_threads_sleep_while_waiting_unless_the_user_says_otherwise(preset
     out = subprocess.run([sys.executable, "-c", "import os, services.learning, torch; print(os.environ['OMP_WAIT_POLICY'])"],
                          env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == expected
+
+
+def test_the_text_standardizer_centres_the_training_strings_and_scales_their_spread():
+    from services.learning.text import TextStandardizer
+
+    vectors = torch.from_numpy(HashedTextEncoder(64).embed(["pick up the red cube", "pick up the blue cube",
+                                                            "place the red cube on the green cube"]))
+    standardizer = TextStandardizer(64)
+    standardizer.fit(vectors)
+    out = standardizer(vectors)
+    assert torch.allclose(out.mean(0), torch.zeros(64), atol=1e-6)
+    assert float(out.square().mean().sqrt()) == pytest.approx(1.0, rel=1e-5)
+    raw_gap = float((vectors[0] - vectors[1]).norm())
+    assert float((out[0] - out[1]).norm()) > 3 * raw_gap  # similar descriptions now differ at the input's scale
+    single = TextStandardizer(64)
+    single.fit(vectors[:1])  # one string: nothing to scale by
+    assert float(single.scale) == 1.0 and torch.allclose(single(vectors[:1]), torch.zeros(1, 64))
+
+
+def test_a_standardizing_model_keeps_its_map_in_the_checkpoint_and_old_checkpoints_load_raw(tmp_path):
+    windows = make_windows(32, seed=1)
+    result = train(windows, quick_train_config(steps=5), tmp_path, model_config=small_config(text_norm="standardize"))
+    loaded = load_checkpoint(result.checkpoint_path)
+    assert loaded.config.text_norm == "standardize"
+    assert torch.equal(loaded.text_standardizer.center, result.model.text_standardizer.center)
+    assert float(loaded.text_standardizer.scale) != 1.0  # fitted on the two training instructions
+    raw = train(windows, quick_train_config(steps=5), tmp_path / "raw", model_config=small_config(text_norm="none"))
+    meta_path = raw.checkpoint_path / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    del meta["model_config"]["text_norm"]  # as written before the setting existed
+    meta_path.write_text(json.dumps(meta))
+    assert load_checkpoint(raw.checkpoint_path).text_standardizer is None
