@@ -3,9 +3,10 @@
 The task policy acts; at every chunk boundary the critic scores the observation with the
 proposed chunk. ``V < tau`` triggers a trial: the judge selects the stage needing repair
 (its designated skill), the skill takes control from the current state with the critic
-monitoring it (scoring each chunk while the robot executes it), and after ``consecutive_ok`` non-negative checks or ``max_skill_actions``
-executed actions the judge verifies the repair. Accepted: the policy resumes. Rejected: the
-same skill retries from where it is; more than ``max_retries`` retries discard the rollout.
+monitoring it (scoring each chunk while the robot executes it), and after ``consecutive_ok``
+non-negative checks or ``max_skill_actions`` executed actions the judge verifies the repair.
+Accepted: the policy resumes. Rejected: the same skill retries from where it is; more than
+``max_retries`` retries discard the rollout.
 When the rollout ends (time limit, or an early completion check) the judge decides whether the
 task is complete. Every decision is an :class:`~shared.messages.EpisodeEvent`, which is how the
 recorder labels the frames and how datasets keep the decisions.
@@ -91,8 +92,7 @@ class RolloutResult:
     retries: int = 0
     segments: list[Segment] = dataclasses.field(default_factory=list)
     error: str | None = None
-    # Wall seconds inside each component's calls (policy, critic, skills, judge, robot, events): where a
-    # rollout's time goes, local or across the bus.
+    # Wall seconds inside each of TIMED_COMPONENTS' calls: where a rollout's time goes, local or across the bus.
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
