@@ -238,6 +238,37 @@ def _print_table(bus: Bus, members: list[tuple[str, str]]) -> None:
             print(f"{role:<12} {instance:<10} {'-':>8} {'-':>9}  info failed: {exc}")
 
 
+def _until_missing(bus: Bus, required: list[str], timeout: float, seconds: float) -> int:
+    """Wait for one of ``required`` to drop its liveliness token (a death, however short the outage: a
+    service restarted before a poll would notice still drops its token)."""
+    wanted = {tuple(member.split("/", 1)) for member in required}
+    live: set[tuple[str, str]] = set()
+    gone: list[str] = []
+    changed = threading.Condition()
+
+    def on_change(role: str, instance: str, alive: bool) -> None:
+        with changed:
+            if alive:
+                live.add((role, instance))
+            elif (role, instance) in wanted:
+                live.discard((role, instance))
+                gone.append(f"{role}/{instance}")
+            changed.notify_all()
+
+    bus.watch_alive(on_change)  # its history reports who is live now, then every change
+    with changed:
+        if not changed.wait_for(lambda: wanted <= live, timeout):
+            missing = sorted("/".join(m) for m in wanted - live)
+            print(f"not live on run {bus.keys.run_id!r}: {', '.join(missing)}", flush=True)
+            return 0
+        print(f"watching: {', '.join(required)}", flush=True)
+        if changed.wait_for(lambda: bool(gone), seconds):
+            print(f"missing: {gone[0]}", flush=True)
+            return 0
+    print(f"still live after {seconds:g} s: {', '.join(required)}", flush=True)
+    return 1
+
+
 def status(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="skillshot status", description="List the live services of a run.")
     parser.add_argument("--run-id", default="default", help="run id")
@@ -245,8 +276,16 @@ def status(argv: list[str]) -> int:
     parser.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for liveliness replies")
     parser.add_argument("--require", action="append", default=[], metavar="ROLE/INSTANCE",
                         help="exit 1 unless this service is live (repeatable; a container healthcheck)")
+    parser.add_argument("--until-missing", type=float, default=None, metavar="SECONDS",
+                        help="with --require: print 'watching' once they are all live, then wait up to SECONDS "
+                             "for one to go missing (its liveliness token dropped: it died or stopped); exit 0 "
+                             "when one did, 1 if they all stayed live")
     args = parser.parse_args(argv)
+    if args.until_missing is not None and not args.require:
+        parser.error("--until-missing needs --require")
     with Bus(BusConfig(mode="client", connect=(args.connect,)), args.run_id) as bus:
+        if args.until_missing is not None:
+            return _until_missing(bus, args.require, args.timeout, args.until_missing)
         members = bus.alive(timeout=args.timeout)
         missing = [r for r in args.require if tuple(r.split("/", 1)) not in members]
         if missing:

@@ -345,23 +345,31 @@ end_to_end() {
 # --- 5. kill and recover ----------------------------------------------------------------------
 
 # kill_service SERVICE MEMBER: kill -9 of the service's process (a crash, not `podman stop`, which
-# the restart policy rightly ignores); `skillshot status --require MEMBER` must fail, then the
+# the restart policy rightly ignores); a `skillshot status --require MEMBER --until-missing` watcher,
+# started before the kill, must see the member's liveliness token drop (polling `status` could miss
+# an outage shorter than one poll: a light service's container restarts in seconds), then the
 # restart policy must bring the container back and the member must be live again.
 kill_service() {
-    local service=$1 member=$2 c pid restarts t0 deadline seen_down=0
+    local service=$1 member=$2 c pid restarts t0 deadline watcher watch
     c=$(ctr "$service")
     pid=$(podman inspect "$c" --format '{{.State.Pid}}')
     restarts=$(podman inspect "$c" --format '{{.RestartCount}}')
+    watch=$(mktemp)
+    probe status --run-id "$RUN_ID" --connect tcp/router:7447 --timeout 10 --require "$member" \
+        --until-missing 30 >"$watch" 2>&1 &
+    watcher=$!
+    deadline=$((SECONDS + 60))
+    until grep -q '^watching' "$watch"; do
+        if ! kill -0 "$watcher" 2>/dev/null || [ $SECONDS -ge $deadline ]; then
+            echo "the liveliness watcher did not start:"; cat "$watch"; return 1
+        fi
+        sleep 0.2
+    done
     log "kill -9 of $service's process (container $c, host pid $pid)"
     t0=$SECONDS
     kill -9 "$pid"
-    deadline=$((SECONDS + 30))
-    while [ $SECONDS -lt $deadline ]; do
-        if ! status_require "$member" >/dev/null 2>&1; then seen_down=1; break; fi
-        sleep 0.2
-    done
-    [ $seen_down = 1 ] || { echo "the stack never reported $member missing"; return 1; }
-    echo "stack reports $member missing $((SECONDS - t0)) s after the kill"
+    wait "$watcher" || { cat "$watch"; echo "the stack never reported $member missing"; return 1; }
+    echo "stack reports $member missing $((SECONDS - t0)) s after the kill ($(tail -n 1 "$watch"))"
     deadline=$((SECONDS + 90))
     until status_require "$member" >/dev/null 2>&1; do
         [ $SECONDS -lt $deadline ] || { podman ps -a --filter "name=$c"; podman logs --tail 20 "$c"; return 1; }

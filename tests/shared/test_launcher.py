@@ -73,3 +73,21 @@ def test_services_stop_when_the_launcher_is_killed(processes, run_id, port):
             break
         time.sleep(0.2)
     assert not leftovers.strip(), f"services outlived their launcher: {leftovers}"
+
+
+def test_status_until_missing_sees_a_killed_service_however_fast_it_returns(processes, run_id, port):
+    up = processes.start("-m", "shared.cli", "up", "--run-id", run_id, "--port", str(port),
+                         "--services", "router,recorder")
+    processes.wait_for_line(up, "Ctrl-C stops the stack", timeout=60)
+    connect = ("--run-id", run_id, "--connect", f"tcp/127.0.0.1:{port}", "--require", "recorder/0")
+    stays = skillshot("status", *connect, "--until-missing", "1")
+    assert stays.returncode == 1 and "still live after 1 s" in stays.stdout
+    watcher = processes.start("-m", "shared.cli", "status", *connect, "--until-missing", "30")
+    processes.wait_for_line(watcher, "watching: recorder/0", timeout=30)
+    found = subprocess.run(["pgrep", "-f", "--", f"services.recorder --run-id {run_id}"], capture_output=True,
+                           text=True)
+    (pid,) = found.stdout.split()
+    subprocess.run(["kill", "-9", pid], check=True)
+    assert watcher.wait(timeout=30) == 0
+    assert "missing: recorder/0" in processes.text(watcher)
+    assert skillshot("status", "--until-missing", "1", "--run-id", run_id).returncode == 2  # needs --require
