@@ -9,8 +9,9 @@ order). The assembler therefore keys everything on (episode, step, segment):
 * A frame inside a repair segment (``frame.segment >= 0``) waits for that segment's
   ``verify`` event (data: ``segment``, ``accepted``, ``checks``); frames behind it wait too,
   so rows stay in step order. The critic scores a skill chunk while it executes, so its frames
-  come unscored and take their value from ``checks`` (``[start step, actions, value]`` each). A segment still without a verdict at ``episode_end`` was never
-  verified (events are ordered): it is recorded as rejected.
+  come unscored and take their value from ``checks`` (``[start step, actions, value]`` each).
+  A segment still without a verdict at ``episode_end`` was never verified (events are
+  ordered): it is recorded as rejected.
 * ``episode_end`` (data: ``frames`` = steps executed, ``outcome``, optional ``judge_verdict``)
   commits once that many frames were added; if they do not all arrive within
   ``end_timeout_s`` the episode is committed marked ``incomplete`` with the count missing,
