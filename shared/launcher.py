@@ -238,10 +238,15 @@ def _print_table(bus: Bus, members: list[tuple[str, str]]) -> None:
             print(f"{role:<12} {instance:<10} {'-':>8} {'-':>9}  info failed: {exc}")
 
 
+def _member(text: str) -> tuple[str, ...]:
+    """``"role/instance"`` as the ``(role, instance)`` pair :meth:`Bus.alive` lists."""
+    return tuple(text.split("/", 1))
+
+
 def _until_missing(bus: Bus, required: list[str], timeout: float, seconds: float) -> int:
     """Wait for one of ``required`` to drop its liveliness token (a death, however short the outage: a
     service restarted before a poll would notice still drops its token)."""
-    wanted = {tuple(member.split("/", 1)) for member in required}
+    wanted = {_member(member) for member in required}
     live: set[tuple[str, str]] = set()
     gone: list[str] = []
     changed = threading.Condition()
@@ -287,7 +292,7 @@ def status(argv: list[str]) -> int:
         if args.until_missing is not None:
             return _until_missing(bus, args.require, args.timeout, args.until_missing)
         members = bus.alive(timeout=args.timeout)
-        missing = [r for r in args.require if tuple(r.split("/", 1)) not in members]
+        missing = [r for r in args.require if _member(r) not in members]
         if missing:
             print(f"not live on run {args.run_id!r}: {', '.join(missing)}")
             return 1

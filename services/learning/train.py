@@ -161,13 +161,17 @@ def _build_fresh(kind: str, config: ModelConfig, stats: Stats | None, dataset: W
     return model
 
 
-def _training_strings(dataset: WindowDataset, model_extra: Mapping[str, Any]) -> list[str]:
-    """The instructions a fresh model is trained on: the in-memory windows' own, else a skill library's
-    descriptions (what its windows are labelled with)."""
+def _distinct_tasks(dataset: WindowDataset) -> list[str] | None:
+    """The distinct instructions of windows that list them (in-memory windows); None for those that do not."""
     tasks = getattr(dataset, "tasks", None)
-    if tasks is not None:
-        return sorted(set(np.asarray(tasks).tolist()))
-    return sorted(set((model_extra.get("skills") or {}).values()))
+    return None if tasks is None else sorted(set(np.asarray(tasks).tolist()))
+
+
+def _training_strings(dataset: WindowDataset, model_extra: Mapping[str, Any]) -> list[str]:
+    """The instructions a fresh model is trained on: the windows' own, else a skill library's descriptions
+    (what its windows are labelled with)."""
+    tasks = _distinct_tasks(dataset)
+    return tasks if tasks is not None else sorted(set((model_extra.get("skills") or {}).values()))
 
 
 def ema_decay_at(step: int, decay: float) -> float:
@@ -269,9 +273,9 @@ def _optimise(model: LearnedModel, dataset: WindowDataset, weights: np.ndarray,
     rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
     sampler = WindowSampler(weights, rng)
-    tasks = getattr(dataset, "tasks", None)
+    tasks = _distinct_tasks(dataset)
     if tasks is not None:  # embed every instruction in one encoder call rather than batch by batch
-        model.text_table.lookup(sorted(set(np.asarray(tasks).tolist())))
+        model.text_table.lookup(tasks)
     fetch = _batch_fetcher(dataset)
 
     decay = [p for p in model.parameters() if p.ndim >= 2]

@@ -370,6 +370,7 @@ kill_service() {
     kill -9 "$pid"
     wait "$watcher" || { cat "$watch"; echo "the stack never reported $member missing"; return 1; }
     echo "stack reports $member missing $((SECONDS - t0)) s after the kill ($(tail -n 1 "$watch"))"
+    rm -f "$watch"
     deadline=$((SECONDS + 90))
     until status_require "$member" >/dev/null 2>&1; do
         [ $SECONDS -lt $deadline ] || { podman ps -a --filter "name=$c"; podman logs --tail 20 "$c"; return 1; }
