@@ -45,7 +45,10 @@ class ImproveConfig:
     rollouts: int = option(20, "shooting rollouts per round")
     eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
     policy_steps: int = option(3000, "training steps of the initial policy")
-    skill_steps: int = option(3000, "training steps of the skill library")
+    # One model per skill (services/learning/skillset.py): Stack-3, 40 perturbed starts each, same demos, 4 x
+    # 1,500 steps against one model of 3,000: pick_blue 0.50 -> 0.72 (0.95 with the handover starts).
+    per_skill: bool = option(True, "one model per skill (false: one model conditioned on every skill's description)")
+    skill_steps: int = option(1500, "training steps of each skill model (of the one model without per_skill)")
     value_steps: int = option(2000, "training steps of the value model")
     finetune_steps: int = option(1500, "steps of each round's fine-tune from the previous checkpoint")
     # Below a fresh model's: a fine-tune adjusts the policy, it does not relearn it.
@@ -111,4 +114,4 @@ class ImproveConfig:
 
 
 QUICK = {"rounds": 2, "demos": 6, "skill_demos": 8, "labelled_rollouts": 10, "rollouts": 6, "eval_episodes": 10,
-         "policy_steps": 600, "skill_steps": 600, "value_steps": 400, "finetune_steps": 300, "batch_size": 128}
+         "policy_steps": 600, "skill_steps": 200, "value_steps": 400, "finetune_steps": 300, "batch_size": 128}

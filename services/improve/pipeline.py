@@ -177,7 +177,7 @@ class Experiment:
             train=self._training(cfg.policy_steps))))
         skills = self._timed("skills", lambda: self._train(TrainJob(
             kind="skill", data=(DataPart(str(self._path("skills"))),), out=str(self.root / "checkpoints"),
-            model=model, skills=library, train=self._training(cfg.skill_steps))))
+            model=model, skills=library, per_skill=cfg.per_skill, train=self._training(cfg.skill_steps))))
         labelled = self._path("labelled")
         n_train = max(1, (2 * cfg.labelled_rollouts) // 3)
         self._timed("labelled", lambda: {"path": str(initial.labelled_rollouts(

@@ -22,6 +22,7 @@ from services.learning.checkpoint import CheckpointError, CheckpointInfo, load_c
 from services.learning.config import ModelConfig, TrainConfig, ValueModelConfig
 from services.learning.features import ArrayWindows, ObservationSpec, SpecMismatch, observation_to_features
 from services.learning.policy import ChunkPolicy, FlowPolicy, InstructedPolicy, SkillLibrary, SkillModel
+from services.learning.skillset import SkillSet
 from services.learning.train import TrainResult, WindowSampler, train
 from services.learning.value import ChunkCritic, ValueEstimate, ValueModel
 from services.learning.value_labels import (
@@ -35,7 +36,7 @@ from services.learning.value_labels import (
 
 __all__ = [
     "ArrayWindows", "CheckpointError", "CheckpointInfo", "ChunkCritic", "ChunkPolicy", "FlowPolicy", "InstructedPolicy",
-    "ModelConfig", "ObservationSpec", "ScoredEpisode", "SkillLibrary", "SkillModel", "SpecMismatch", "TrainConfig",
+    "ModelConfig", "ObservationSpec", "ScoredEpisode", "SkillLibrary", "SkillModel", "SkillSet", "SpecMismatch", "TrainConfig",
     "TrainResult", "TriggerReport", "ValueEstimate", "ValueModel", "ValueModelConfig", "WindowSampler",
     "load_checkpoint", "observation_to_features", "save_checkpoint", "score_episode", "train",
     "trigger_report", "value_targets", "value_windows",

@@ -17,7 +17,7 @@ import json
 import os
 import secrets
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -28,6 +28,7 @@ from safetensors.torch import load_file, save_file
 
 from services.learning.base import LearnedModel
 from services.learning.policy import FlowPolicy, SkillModel
+from services.learning.skillset import SkillSet
 from services.learning.text import TextTable
 from services.learning.value import ValueModel
 from shared.dataset.layout import fsync_dir, fsync_file
@@ -36,6 +37,7 @@ from shared.errors import SkillshotError
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "model.safetensors"
 META_FILE = "meta.json"
+SKILL_SET_LAYOUT = "skill_set"  # meta.json "layout" of a skill library of one checkpoint per skill
 # The text table travels in the weights file under this name; its strings are in the metadata.
 TEXT_TENSOR = "text_table.embeddings"
 
@@ -77,50 +79,104 @@ def _tensors_to_save(model: LearnedModel) -> dict[str, torch.Tensor]:
     return tensors
 
 
-def save_checkpoint(model: LearnedModel, root: Path | str, info: CheckpointInfo | None = None) -> Path:
-    """Write ``model`` as a new checkpoint under ``root``; returns its directory. Sets ``model.checkpoint_id``."""
-    info = info or CheckpointInfo()
+def _new_id(kind: str) -> tuple[str, datetime]:
+    created = datetime.now(UTC)
+    return f"{kind}-{created:%Y%m%dT%H%M%S%f}-{secrets.token_hex(3)}", created
+
+
+def _publish(tmp: Path, root: Path, checkpoint_id: str) -> Path:
+    """fsync the finished temp directory, then rename it into place: readers see all of it or nothing."""
+    for name in (WEIGHTS_FILE, META_FILE):
+        if (tmp / name).exists():
+            fsync_file(tmp / name)
+    fsync_dir(tmp)
+    final = root / checkpoint_id
+    os.rename(tmp, final)
+    fsync_dir(root)
+    return final
+
+
+def _provenance(info: CheckpointInfo) -> dict[str, Any]:
+    return {"dataset": {"ids": list(info.dataset_ids), "hash": info.dataset_hash}, "step": info.step,
+            "losses": [[int(s), float(v)] for s, v in info.losses],
+            "train_config": dict(info.train_config) if info.train_config is not None else None,
+            "extra": dict(info.extra)}
+
+
+def _write(target: Any, root: Path | str, fill: Callable[[Path, dict[str, Any]], dict[str, Any]]) -> Path:
+    """Make a new checkpoint of ``target`` (a model or a skill set) under ``root``: ``fill(tmp, header)`` writes
+    its files into the temp directory and returns the metadata to add to the header; then it is published."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    created = datetime.now(UTC)
-    checkpoint_id = f"{model.kind}-{created:%Y%m%dT%H%M%S%f}-{secrets.token_hex(3)}"
+    checkpoint_id, created = _new_id(target.kind)
     tmp = root / f".tmp-{checkpoint_id}"
     tmp.mkdir()
     try:
-        tensors = _tensors_to_save(model)
-        save_file(tensors, str(tmp / WEIGHTS_FILE))
-        texts, _ = model.text_table.state()
-        meta = {
-            "format_version": FORMAT_VERSION,
-            "checkpoint_id": checkpoint_id,
-            "parent_checkpoint_id": model.parent_checkpoint_id,
-            "kind": model.kind,
-            "created_at": created.isoformat(),
-            "model_config": model.config.to_dict(),
-            "normalization": model.normalizer.as_numpy(),
-            "texts": texts,
-            "model_extra": model.extra_metadata(),
-            "dataset": {"ids": list(info.dataset_ids), "hash": info.dataset_hash},
-            "step": info.step,
-            "losses": [[int(s), float(v)] for s, v in info.losses],
-            "train_config": dict(info.train_config) if info.train_config is not None else None,
-            "extra": dict(info.extra),
-            "weights_sha256": _sha256(tmp / WEIGHTS_FILE),
-            "tensors": {name: list(t.shape) for name, t in tensors.items()},
-        }
+        meta = {"format_version": FORMAT_VERSION, "checkpoint_id": checkpoint_id,
+                "parent_checkpoint_id": target.parent_checkpoint_id, "kind": target.kind,
+                "created_at": created.isoformat()}
+        meta.update(fill(tmp, meta))
         (tmp / META_FILE).write_text(json.dumps(meta, indent=1))
-        for name in (WEIGHTS_FILE, META_FILE):
-            fsync_file(tmp / name)
-        fsync_dir(tmp)
-        final = root / checkpoint_id
-        os.rename(tmp, final)
-        fsync_dir(root)
+        final = _publish(tmp, root, checkpoint_id)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    model.checkpoint_id = checkpoint_id
-    model.checkpoint_meta = meta
+    target.checkpoint_id = checkpoint_id
+    target.checkpoint_meta = meta
     return final
+
+
+def save_checkpoint(model: LearnedModel, root: Path | str, info: CheckpointInfo | None = None) -> Path:
+    """Write ``model`` as a new checkpoint under ``root``; returns its directory. Sets ``model.checkpoint_id``."""
+    info = info or CheckpointInfo()
+
+    def fill(tmp: Path, _header: dict[str, Any]) -> dict[str, Any]:
+        tensors = _tensors_to_save(model)
+        save_file(tensors, str(tmp / WEIGHTS_FILE))
+        texts, _ = model.text_table.state()
+        return {"model_config": model.config.to_dict(), "normalization": model.normalizer.as_numpy(),
+                "texts": texts, "model_extra": model.extra_metadata(), **_provenance(info),
+                "weights_sha256": _sha256(tmp / WEIGHTS_FILE),
+                "tensors": {name: list(t.shape) for name, t in tensors.items()}}
+
+    return _write(model, root, fill)
+
+
+def save_skill_set(skills: SkillSet, root: Path | str, info: CheckpointInfo | None = None,
+                   member_infos: Mapping[str, CheckpointInfo] | None = None) -> Path:
+    """Write a :class:`SkillSet` as one new checkpoint under ``root`` (its members' checkpoints inside it,
+    the whole directory renamed into place at the end); returns its directory and sets its ids."""
+    info = info or CheckpointInfo()
+
+    def fill(tmp: Path, _header: dict[str, Any]) -> dict[str, Any]:
+        members = {name: save_checkpoint(member, tmp, (member_infos or {}).get(name)).name
+                   for name, member in skills.members.items()}
+        return {"layout": SKILL_SET_LAYOUT, "members": members, "model_extra": {"skills": skills.skills},
+                "model_config": skills.config.to_dict(), **_provenance(info)}
+
+    return _write(skills, root, fill)
+
+
+def _load_skill_set(path: Path, meta: Mapping[str, Any]) -> SkillSet:
+    members = meta.get("members")
+    if not isinstance(members, dict) or not members:
+        raise CheckpointError(path, "a skill set's meta.json names no members")
+    loaded = {}
+    for name, directory in members.items():
+        if not isinstance(directory, str) or Path(directory).name != directory:
+            raise CheckpointError(path, f"member {name!r} has a bad directory name {directory!r}")
+        member = load_checkpoint(path / directory, kind="skill")
+        if set(member.skills) != {name}:
+            raise CheckpointError(path, f"member {name!r} ({directory}) holds skills {sorted(member.skills)}")
+        loaded[name] = member
+    try:
+        skills = SkillSet(loaded)
+    except ValueError as err:
+        raise CheckpointError(path, str(err)) from None
+    skills.checkpoint_id = meta.get("checkpoint_id")
+    skills.parent_checkpoint_id = meta.get("parent_checkpoint_id")
+    skills.checkpoint_meta = dict(meta)
+    return skills
 
 
 def read_metadata(path: Path | str) -> dict[str, Any]:
@@ -153,11 +209,18 @@ def _check_tensors(path: Path, model: LearnedModel, tensors: Mapping[str, torch.
             raise CheckpointError(path, f"tensor {name} has shape {tuple(tensors[name].shape)}, config builds {shape}")
 
 
-def load_checkpoint(path: Path | str, kind: str | None = None) -> LearnedModel:
+def is_skill_set(path: Path | str) -> bool:
+    """Whether the checkpoint at ``path`` is a skill set (one checkpoint per skill)."""
+    return read_metadata(path).get("layout") == SKILL_SET_LAYOUT
+
+
+def load_checkpoint(path: Path | str, kind: str | None = None) -> LearnedModel | SkillSet:
     """Rebuild a model from a checkpoint directory, refusing anything inconsistent.
 
     ``kind`` (``"policy"``, ``"skill"``, ``"value"``), if given, must match the checkpoint's. The returned
-    model is in eval mode, with ``checkpoint_id``, ``parent_checkpoint_id`` and ``checkpoint_meta`` set.
+    model is in eval mode, with ``checkpoint_id``, ``parent_checkpoint_id`` and ``checkpoint_meta`` set. A
+    skill library saved as a skill set comes back as a :class:`SkillSet` (the same interface as a
+    :class:`SkillModel`).
     """
     path = Path(path)
     meta = read_metadata(path)
@@ -166,6 +229,11 @@ def load_checkpoint(path: Path | str, kind: str | None = None) -> LearnedModel:
         raise CheckpointError(path, f"unknown model kind {stored_kind!r} (known: {sorted(MODEL_KINDS)})")
     if kind is not None and stored_kind != kind:
         raise CheckpointError(path, f"is a {stored_kind!r} checkpoint, a {kind!r} was asked for")
+    layout = meta.get("layout")
+    if layout == SKILL_SET_LAYOUT and stored_kind == "skill":
+        return _load_skill_set(path, meta)
+    if layout is not None:
+        raise CheckpointError(path, f"unknown layout {layout!r} for a {stored_kind!r} checkpoint")
     weights_path = path / WEIGHTS_FILE
     if not weights_path.is_file():
         raise CheckpointError(path, f"no {WEIGHTS_FILE}")

@@ -1,15 +1,16 @@
-"""Flow-matching action-chunk policies: the task policy and the skill library.
+"""Flow-matching action-chunk policies: the task policy and the multi-skill model.
 
-Skills are one multi-skill model conditioned on each skill's text description, not one model per skill:
+A skill library comes in two layouts with one interface (``skills``, ``for_skill``, ``sample_batch``):
 
-* cross-task sharing (paper §3.3) is then just training on the union of skill datasets: "pick up the
-  cube" data shapes the same network that later learns "pick up the sponge", through shared weights and
-  nearby description embeddings, with no bookkeeping of which per-skill model to warm-start from;
-* one server, one forward pass per batch of requests whatever skills they name, one checkpoint to version;
-* a new primitive needs data and a description, not a new model and a new process.
+* :class:`SkillModel`: one network conditioned on each skill's text description. Cross-task sharing
+  (paper §3.3) is then training on the union of skill datasets, and nearby descriptions ("pick up the
+  cube", "pick up the sponge") share weights; one forward pass per batch whatever skills it names.
+* :class:`services.learning.skillset.SkillSet`: one such model per skill, the default of ``skillshot
+  improve`` because the shared network mixed up skills whose states look alike (its docstring has the
+  measurement); skills that share a description still share its member's data.
 
-A skill is still usable on its own as a :class:`ChunkPolicy` via :meth:`SkillModel.for_skill`, so the
-shooter drives the task policy and a skill through the same interface.
+A skill is usable on its own as a :class:`ChunkPolicy` via ``for_skill``, so the shooter drives the task
+policy and a skill through the same interface.
 """
 
 from __future__ import annotations
@@ -164,13 +165,13 @@ class SkillModel(FlowPolicy):
 
 
 class SkillLibrary:
-    """A skill model as the shooter's skill library, in this process.
+    """A skill model or skill set as the shooter's skill library, in this process.
 
     The interface of :class:`services.shooter.interfaces.SkillLibrary`, as
     :class:`services.serving.clients.SkillLibraryClient` is over the bus: either drives a loop.
     """
 
-    def __init__(self, model: SkillModel):
+    def __init__(self, model: Any):  # SkillModel or skillset.SkillSet
         self.model = model
 
     def descriptions(self) -> dict[str, str]:

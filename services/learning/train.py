@@ -210,7 +210,20 @@ def train(dataset: WindowDataset, config: TrainConfig, out_dir: Path | str, *, k
           model_config: ModelConfig | None = None, parent: Path | str | None = None, stats: Stats | None = None,
           model_extra: Mapping[str, Any] | None = None, dataset_ids: Sequence[str] = (),
           dataset_hash: str | None = None) -> TrainResult:
-    """Train from scratch (``model_config``) or fine-tune ``parent``; write a checkpoint under ``out_dir``.
+    """Train (``fit``) and write the model as a checkpoint under ``out_dir``."""
+    model, info = fit(dataset, config, kind=kind, model_config=model_config, parent=parent, stats=stats,
+                      model_extra=model_extra, dataset_ids=dataset_ids, dataset_hash=dataset_hash)
+    path = save_checkpoint(model, out_dir, info)
+    return TrainResult(checkpoint_path=path, checkpoint_id=path.name, losses=list(info.losses), model=model,
+                       samples_per_second=info.extra["samples_per_second"])
+
+
+def fit(dataset: WindowDataset, config: TrainConfig, *, kind: str = "policy",
+        model_config: ModelConfig | None = None, parent: Path | str | None = None, stats: Stats | None = None,
+        model_extra: Mapping[str, Any] | None = None, dataset_ids: Sequence[str] = (),
+        dataset_hash: str | None = None) -> tuple[LearnedModel, CheckpointInfo]:
+    """Train from scratch (``model_config``) or fine-tune ``parent``; returns the model (in eval mode) and the
+    provenance its checkpoint records (losses, and ``extra["samples_per_second"]``).
 
     From scratch, ``stats`` are the dataset's normalisation stats (measured here for in-memory windows) and
     ``model_extra`` the kind-specific facts (e.g. ``{"skills": {name: description}}``). Fine-tuning keeps the
@@ -252,9 +265,7 @@ def train(dataset: WindowDataset, config: TrainConfig, out_dir: Path | str, *, k
     info = CheckpointInfo(step=start_step + config.steps, losses=losses, dataset_ids=dataset_ids,
                           dataset_hash=dataset_hash or dataset_fingerprint(dataset), train_config=config.to_dict(),
                           extra={"samples_per_second": samples_per_second})
-    path = save_checkpoint(model, out_dir, info)
-    return TrainResult(checkpoint_path=path, checkpoint_id=path.name, losses=losses, model=model,
-                       samples_per_second=samples_per_second)
+    return model, info
 
 
 def _has_images(window: Mapping[str, Any]) -> bool:

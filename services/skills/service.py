@@ -1,7 +1,9 @@
 """Serves every skill of the library at ``srv/skill/<name>/infer`` (PolicyRequest -> ActionChunk).
 
-One multi-skill model, conditioned on each skill's description: a request's instruction is
-replaced by the description of the skill whose key it came to. ``list`` (at
+The library is one checkpoint: a multi-skill model conditioned on each skill's description, or a
+skill set of one model per skill (``services.learning.skillset``); either way a request's instruction
+is replaced by the description of the skill whose key it came to, and a batch goes to the model(s) as
+one call. ``list`` (at
 ``srv/skills/<instance>/list``) gives the names and descriptions the judge's prompt shows.
 """
 

@@ -29,6 +29,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--obs-mode", choices=("state", "rgb", "rgb+state"), help="fresh models only")
     parser.add_argument("--skill", action="append", default=[], metavar="NAME=DESCRIPTION")
+    parser.add_argument("--per-skill", action="store_true",
+                        help="kind skill, fresh: one model per skill instead of one multi-skill model")
     parser.add_argument("--source-weight", action="append", default=[], metavar="SOURCE=WEIGHT",
                         help="Sirius-style weight of one part of the mix (its 0-based position)")
     args = parser.parse_args(argv)
@@ -39,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
                        parent=args.parent, model={"obs_mode": args.obs_mode} if args.obs_mode else {},
                        train={"steps": args.steps, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed,
                               "num_threads": args.threads, "source_weights": weights},
-                       skills=skills)
+                       skills=skills, per_skill=args.per_skill)
     except ValueError as exc:
         print(f"skillshot train: {exc}", file=sys.stderr)
         return 2

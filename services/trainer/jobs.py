@@ -30,6 +30,9 @@ class TrainJob:
     model: dict[str, Any] = dataclasses.field(default_factory=dict)  # ModelConfig overrides (fresh models)
     train: dict[str, Any] = dataclasses.field(default_factory=dict)  # TrainConfig fields (steps, lr, seed...)
     skills: dict[str, str] = dataclasses.field(default_factory=dict)  # skill name -> description (kind skill)
+    # kind skill, fresh: one model per skill (a SkillSet: services/learning/skillset.py) instead of one model
+    # conditioned on every description. A fine-tune keeps its parent's layout.
+    per_skill: bool = False
     announce: str = ""  # model name to announce the checkpoint under, e.g. policy/stack3
 
     def __post_init__(self) -> None:
@@ -44,6 +47,10 @@ class TrainJob:
             raise ValueError("fine-tuning keeps the parent's model config: do not give model overrides too")
         if self.kind == "skill" and self.parent is None and not self.skills:
             raise ValueError("a fresh skill library needs its skills (name -> description)")
+        if self.per_skill and self.kind != "skill":
+            raise ValueError(f"per_skill is for skill libraries, not a {self.kind!r} model")
+        if self.per_skill and self.parent is not None:
+            raise ValueError("per_skill chooses a fresh library's layout; a fine-tune keeps its parent's")
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -99,23 +106,35 @@ def data_hash(job: TrainJob) -> str:
     return digest.hexdigest()[:16]
 
 
-def run(job: TrainJob):
-    """Train; returns services.learning's TrainResult (checkpoint path, id, losses, model)."""
-    from services.learning import TrainConfig, train
+def _horizon(job: TrainJob) -> int:
     from services.learning.checkpoint import read_metadata
 
-    horizon = 16
     if job.parent is not None:
-        horizon = int(read_metadata(job.parent)["model_config"].get("horizon", 16))
-    elif "horizon" in job.model:
-        horizon = int(job.model["horizon"])
-    images = _uses_images(job)
+        return int(read_metadata(job.parent)["model_config"].get("horizon", 16))
+    return int(job.model.get("horizon", 16))
+
+
+def _train_config(job: TrainJob):
+    from services.learning import TrainConfig
+
+    return TrainConfig(**{k: tuple(tuple(x) for x in v) if k == "source_weights" else v for k, v in job.train.items()})
+
+
+def run(job: TrainJob):
+    """Train; returns services.learning's TrainResult (checkpoint path, id, losses, model)."""
+    from services.learning import train
+    from services.learning.checkpoint import is_skill_set
+
+    if job.kind == "skill" and (job.per_skill or (job.parent is not None and is_skill_set(job.parent))):
+        from services.trainer.skill_set import run_skill_set
+
+        return run_skill_set(job, _horizon(job), _uses_images(job), _train_config(job), _fresh_config, data_hash(job))
+    horizon, images = _horizon(job), _uses_images(job)
     if job.kind == "value":
         windows, reader = value_training_windows(job.data, horizon, images)
     else:
         windows, reader = policy_windows(job.data, horizon, images)
-    config = TrainConfig(**{k: tuple(tuple(x) for x in v) if k == "source_weights" else v
-                            for k, v in job.train.items()})
+    config = _train_config(job)
     fresh = None if job.parent is not None else _fresh_config(job, reader)
     extra = {"skills": job.skills} if job.kind == "skill" and job.skills else None
     return train(windows, config, job.out, kind=job.kind, model_config=fresh, parent=job.parent,

@@ -11,7 +11,11 @@ what a failing policy leaves behind:
 * ``early_release`` -- the stage's expert runs, then the gripper opens at a random moment once the
   object is held (a dropped cube or tape, a handle let go mid-pull); for a primitive that holds
   nothing (pushing a drawer shut) it degrades to ``abort``,
-* ``abort`` -- the stage's expert stops part-way (a half-open drawer, a cube held in mid-air).
+* ``abort`` -- the stage's expert stops part-way (a half-open drawer, a cube held in mid-air),
+* ``handover`` -- no fault: the previous stage has just been achieved and the gripper is where it
+  achieved it (fingers still around the cube just placed). This is where a task policy hands over
+  when the value model triggers right after a stage, and the other faults all move the gripper
+  away from it before the demonstration starts recording.
 
 The fault is rerolled (up to ``MAX_ATTEMPTS``) unless it leaves ``stage_index`` as the stage to
 repair: the stage undone and every earlier stage still achieved (a fault that closes the drawer
@@ -30,7 +34,7 @@ from sim.geometry import wrap_angle
 from sim.monitor import leading_true
 from sim.spec import MAX_WIDTH
 
-FAULTS = ("displace", "offset", "early_release", "abort")
+FAULTS = ("displace", "offset", "early_release", "abort", "handover")
 MAX_ATTEMPTS = 6
 MAX_FAULT_STEPS = 60
 REACH_ATTEMPTS = 4  # demonstrators tried for reaching the stage
@@ -50,6 +54,8 @@ def reach_stage(env, stage_index: int, rng: np.random.Generator) -> bool:
 def inject_fault(env, stage_index: int, fault: str, rng: np.random.Generator) -> tuple[str, int]:
     """Apply ``fault`` from the current state; returns (the fault actually applied, control steps)."""
     task = env.task
+    if fault == "handover":
+        return fault, 0
     if fault == "displace":
         steps = int(rng.integers(8, 25))
         goal = np.concatenate([

@@ -19,6 +19,10 @@ from sim.experts.perturb import make_stage_start
 FrameCallback = Callable[[dict[str, Any], np.ndarray, int], None]
 SKILL_STEP_LIMIT = 150  # control steps a skill demo may take (the paper's M = 100, plus slack)
 SETTLE_STEPS_AFTER_SUCCESS = 2  # keep recording a moment after success so the outcome is visible
+# A skill demo records this many steps of its expert after the stage is done (it finishes its motion and stays):
+# the shooter keeps a skill in control until the critic is satisfied, and a skill that never saw its finished
+# state re-does or undoes it.
+SKILL_HOLD_STEPS = 24
 NOISE_HOLD_STEPS = 8  # one disturbance offset is held this long (a drift the expert must correct, not jitter)
 
 
@@ -54,7 +58,7 @@ def disturbed(action: np.ndarray, offset: np.ndarray, env) -> np.ndarray:
 
 def run_skill_demo(
     env, stage_index: int, seed: int, fault: str | None = None, on_frame: FrameCallback | None = None,
-    step_limit: int = SKILL_STEP_LIMIT, action_noise_m: float = 0.0,
+    step_limit: int = SKILL_STEP_LIMIT, action_noise_m: float = 0.0, hold_steps: int = SKILL_HOLD_STEPS,
 ) -> dict[str, Any]:
     """Stage expert from a perturbed/failure start (``make_stage_start``) until its stage is done.
 
@@ -63,7 +67,7 @@ def run_skill_demo(
     executed position target, while ``on_frame`` records the expert's own action. The skill then
     learns how the expert corrects drift off its nominal path, the states a learned skill itself
     drifts into. ``success`` in the outcome is the stage's own predicate at the end (the primitive's
-    success).
+    success). A demo whose stage got done goes on for ``hold_steps`` more frames of the expert.
     """
     if action_noise_m < 0:
         raise ValueError(f"action_noise_m must be >= 0, got {action_noise_m}")
@@ -83,6 +87,12 @@ def run_skill_demo(
         if action_noise_m > 0 and k % NOISE_HOLD_STEPS == 0:
             offset = noise_rng.normal(0.0, action_noise_m, 3).astype(np.float32)
         obs, _, _, _, _ = env.step(disturbed(action, offset, env) if action_noise_m > 0 else action)
+    if expert.done():
+        for _ in range(hold_steps):  # the demonstrator finishes its motion (a pick's lift) and stays
+            action = expert.act()
+            if on_frame is not None:
+                on_frame(obs, action, stage_index)
+            obs, _, _, _, _ = env.step(action)
     out = _outcome(env, start_step, seed=seed, stage=env.task.stages[stage_index].name, **start)
     out["task_success"] = out["success"]
     out["success"] = bool(env.monitor.predicates[stage_index])

@@ -1,0 +1,83 @@
+"""Training a skill library of one model per skill (``services.learning.skillset``) from a :class:`TrainJob`.
+
+Each member trains on the demonstrations whose instruction is its description, from every dataset of the mix
+(so two tasks' "pick up the red cube" demonstrations train one member), with the job's training config. A
+fine-tune of a skill set fine-tunes each member that has data in the new mix from the parent's member, keeps
+a member with none as it was, and trains a skill the job adds from scratch in the members' model config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import defaultdict
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from services.trainer.data import DataPart, policy_windows
+from shared.dataset import DatasetReader
+
+
+def parts_for(parts: Sequence[DataPart], description: str) -> list[DataPart]:
+    """The mix restricted to the episodes labelled ``description`` (parts without one are left out)."""
+    out = []
+    for part in parts:
+        episodes = DatasetReader(part.path).episodes
+        chosen = tuple(i for i, ep in enumerate(episodes) if ep.get("task") == description and part.keeps(i, ep))
+        if chosen:  # an empty ``episodes`` would mean every episode
+            out.append(dataclasses.replace(part, episodes=chosen))
+    return out
+
+
+def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_config: Callable[[Any, Any], Any],
+                  dataset_hash: str):
+    """Train or fine-tune every member; write the set as one checkpoint. Returns a ``TrainResult`` whose losses
+    are the members' mean at each logged step."""
+    from services.learning import TrainResult, load_checkpoint
+    from services.learning.checkpoint import CheckpointInfo, save_skill_set
+    from services.learning.skillset import SkillSet
+    from services.learning.train import fit
+
+    parent = load_checkpoint(job.parent, kind="skill") if job.parent is not None else None
+    if parent is not None and not isinstance(parent, SkillSet):
+        raise ValueError(f"{job.parent} is one multi-skill model, not a skill set")
+    library: dict[str, str] = {**(parent.skills if parent is not None else {}), **job.skills}
+    members, infos = {}, {}
+    for name, description in library.items():
+        parts = parts_for(job.data, description)
+        kept = parent is not None and name in parent.members
+        if not parts:
+            if not kept:
+                raise ValueError(f"no demonstration in the training mix is labelled {description!r} (skill {name!r})")
+            members[name] = parent.members[name]
+            continue
+        windows, reader = policy_windows(parts, horizon, images)
+        member_parent = Path(job.parent) / parent.checkpoint_meta["members"][name] if kept else None
+        model_config = None if kept else (parent.config if parent is not None else fresh_config(job, reader))
+        print(f"skill {name}: {len(windows)} windows from {sum(len(p.episodes) for p in parts)} episodes", flush=True)
+        members[name], infos[name] = fit(
+            windows, config, kind="skill", model_config=model_config, parent=member_parent,
+            stats=None if kept else reader.stats, model_extra={"skills": {name: description}},
+            dataset_ids=[p.path for p in job.data], dataset_hash=dataset_hash)
+    skills = SkillSet(members)
+    skills.parent_checkpoint_id = parent.checkpoint_id if parent is not None else None
+    losses = _mean_losses([info.losses for info in infos.values()])
+    speeds = [info.extra["samples_per_second"] for info in infos.values()]
+    speed = float(np.mean(speeds)) if speeds else 0.0
+    steps = [info.step for info in infos.values()]
+    step = max(steps) if steps else int((parent.checkpoint_meta or {}).get("step", 0))
+    info = CheckpointInfo(step=step, losses=losses, dataset_ids=[p.path for p in job.data], dataset_hash=dataset_hash,
+                          train_config=config.to_dict(), extra={"samples_per_second": speed, "trained": sorted(infos)})
+    path = save_skill_set(skills, job.out, info, infos)
+    return TrainResult(checkpoint_path=path, checkpoint_id=path.name, losses=losses, model=skills,
+                       samples_per_second=speed)
+
+
+def _mean_losses(histories: Sequence[Sequence[tuple[int, float]]]) -> list[tuple[int, float]]:
+    by_step: dict[int, list[float]] = defaultdict(list)
+    for history in histories:
+        for step, value in history:
+            by_step[int(step)].append(float(value))
+    return [(step, float(np.mean(values))) for step, values in sorted(by_step.items())]
