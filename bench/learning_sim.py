@@ -160,7 +160,10 @@ def sim_rows(root: Path, steps: int) -> list[str]:
             env.close()
         per_stage = ImproveConfig().skill_demos  # what the improvement loop's skill library is trained on
         library = skill_demos(task, base / "skills", per_stage, SEED_BASE["skill_demos"], ())
-        skills = _train("skill", [DataPart(str(base / "skills"))], base / "ck", steps, skills=library)
+        # the loop's library: its layout and, for one model per skill, its steps per member
+        skills = _train("skill", [DataPart(str(base / "skills"))], base / "ck",
+                        loop_config.skill_steps if loop_config.per_skill else steps, skills=library,
+                        per_skill=loop_config.per_skill)
         for name, (reached, held) in skill_success(task, skills).items():
             lines.append(f"| {task} | skill `{name}` from perturbed starts ({per_stage} demos/stage): reached, "
                          f"held {HOLD_NOTE} | 20 | {reached}; held {held} | - |")

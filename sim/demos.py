@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from sim.env import Env
 from sim.experts.perturb import FAULTS
-from sim.experts.rollout import run_skill_demo, run_task_demo
+from sim.experts.rollout import SKILL_HOLD_STEPS, run_skill_demo, run_task_demo
 from sim.features import build_features, frame_from
 from sim.registry import TASKS
 from sim.spec import CAMERA_NAMES, DEFAULT_CONTROL_HZ, DEFAULT_RESOLUTION
@@ -57,6 +57,8 @@ def _parse(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--action-noise", type=float, default=0.0,
                         help="skill demos: std (m) of a DART-style drift added to the executed position target "
                              "while the expert's own action is recorded (default: none)")
+    parser.add_argument("--hold-steps", type=int, default=SKILL_HOLD_STEPS,
+                        help="skill demos: steps of the expert recorded after its stage is done")
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     parser.add_argument("--cameras", default=",".join(CAMERA_NAMES), help="comma list, or 'none'")
@@ -68,6 +70,8 @@ def _parse(argv: list[str]) -> argparse.Namespace:
         parser.error("--n must be >= 1")
     if args.action_noise < 0:
         parser.error("--action-noise must be >= 0")
+    if args.hold_steps < 0:
+        parser.error("--hold-steps must be >= 0")
     if args.action_noise and args.kind != "skill":
         parser.error("--action-noise needs --kind skill")
     if args.stage and args.kind != "skill":
@@ -104,14 +108,15 @@ def main(argv: list[str] | None = None) -> int:
                 task_text, kind = env.task.instruction, "demo"
             else:
                 outcome = run_skill_demo(env, stage, seed, fault=args.fault, on_frame=record,
-                                         action_noise_m=args.action_noise)
+                                         action_noise_m=args.action_noise, hold_steps=args.hold_steps)
                 task_text, kind = env.task.stages[stage].description, "skill-demo"
             if not recorded or not (outcome["success"] or args.keep_failures):
                 failed += int(not outcome["success"])
                 continue
             meta = {"seed": seed, "task_name": args.task, "instruction": env.task.instruction,
                     "stage": outcome.get("stage"), "fault": outcome.get("fault"),
-                    "action_noise_m": args.action_noise, "control_hz": args.control_hz,
+                    "action_noise_m": args.action_noise, "hold_steps": args.hold_steps if args.kind == "skill" else 0,
+                    "control_hz": args.control_hz,
                     "cameras": list(env.cameras), "resolution": list(env.resolution), "generator": "sim.demos"}
             sink.begin_episode(task=task_text, kind=kind, meta=meta)
             for frame in recorded:

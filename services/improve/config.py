@@ -41,12 +41,15 @@ class ImproveConfig:
     # 12 rollouts) pick_red 0.25 -> 0.21, pick_blue 0.07 -> 0.13: no gain, so it is off by default.
     skill_action_noise: float = option(0.0, "std (m) of a DART-style drift added to the skill demos' executed "
                                             "position targets while the expert's own actions are recorded (0: none)")
+    # The skill's finished state, seen: a place let go of its result less (Stack-3 held 0.55 -> 0.88) and a pick
+    # finished its lift (services/learning/README.md).
+    skill_hold_steps: int = option(24, "steps of the expert recorded after a skill demo's stage is done")
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
     rollouts: int = option(20, "shooting rollouts per round")
     eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
     policy_steps: int = option(3000, "training steps of the initial policy")
     # One model per skill (services/learning/skillset.py): Stack-3, 40 perturbed starts each, same demos, 4 x
-    # 1,500 steps against one model of 3,000: pick_blue 0.50 -> 0.72 (0.95 with the handover starts).
+    # 1,500 steps against one model of 3,000: pick_blue 0.50 -> 0.72 (services/learning/README.md).
     per_skill: bool = option(True, "one model per skill (false: one model conditioned on every skill's description)")
     skill_steps: int = option(1500, "training steps of each skill model (of the one model without per_skill)")
     value_steps: int = option(2000, "training steps of the value model")
@@ -75,6 +78,8 @@ class ImproveConfig:
                      "value_steps", "finetune_steps", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.skill_hold_steps < 0:
+            raise ValueError(f"skill_hold_steps must be >= 0, got {self.skill_hold_steps}")
         if not 0 <= self.skill_action_noise < 0.1:
             raise ValueError(f"skill_action_noise must be in [0, 0.1) m, got {self.skill_action_noise}")
         if not self.finetune_lr > 0:

@@ -52,7 +52,7 @@ def expert_demos(task: str, out: Path, n: int, seed: int, cameras: tuple[str, ..
 
 
 def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[str, ...],
-                action_noise_m: float = 0.0) -> dict[str, str]:
+                action_noise_m: float = 0.0, hold_steps: int | None = None) -> dict[str, str]:
     """Skill demos of every stage into one dataset (``per_stage`` attempted, failed ones dropped, each
     optionally disturbed: ``sim.experts.rollout.run_skill_demo``); returns the library (stage name ->
     description)."""
@@ -61,7 +61,8 @@ def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[
     for i, stage in enumerate(stages):
         demos.main(["--task", task, "--kind", "skill", "--stage", stage.name, "--n", str(per_stage),
                     "--out", str(out), "--seed", str(seed + i * per_stage), "--cameras", _camera_flag(cameras),
-                    "--action-noise", str(action_noise_m)])
+                    "--action-noise", str(action_noise_m),
+                    *(["--hold-steps", str(hold_steps)] if hold_steps is not None else [])])
     return {stage.name: stage.description for stage in stages}
 
 

@@ -170,7 +170,7 @@ class Experiment:
             cfg.task, d0, cfg.n_demos, cfg.seeds("demos", 1)[0], self.cameras))})
         library = self._timed("skill_demos", lambda: {"path": str(self._path("skills")), "skills": initial.skill_demos(
             cfg.task, self._path("skills"), cfg.skill_demos, cfg.seeds("skill_demos", 1)[0], self.cameras,
-            cfg.skill_action_noise)})["skills"]
+            cfg.skill_action_noise, cfg.skill_hold_steps)})["skills"]
         model = {"obs_mode": cfg.obs_mode}
         policy = self._timed("policy0", lambda: self._train(TrainJob(
             kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=cfg.policy_model(),

@@ -1,13 +1,12 @@
 """A skill library of one model per skill: the same interface as the one multi-skill :class:`SkillModel`.
 
-Why separate models (the default of ``skillshot improve``): on Stack-3 one model conditioned on four
-descriptions mixed the skills up where their states look alike. Its ``pick_blue``, started with the
-fingers still around the red cube just placed, closed on the red cube, as ``place_red_on_green`` had
-taught it there. One model per skill has no other skill to borrow an action from, and its actions are
-normalised over its own demonstrations only (a pick's small moves are not squeezed into the range of a
-place's long carry). Measured from 40 perturbed starts each, same demonstrations and the same total
-training compute (4 x 1,500 steps against 1 x 3,000 of batch 256), ``pick_blue`` rose from 0.50 to 0.95
-(see ``services/learning/README.md``).
+Why separate models (the default of ``skillshot improve``): measured on Stack-3, from 40 perturbed starts
+each, on the same demonstrations (4 x 1,500 steps against 1 x 3,000 of batch 256), the weak skill of one
+model conditioned on four descriptions, ``pick_blue``, rose from 0.50 to 0.72 as a model of its own
+(``services/learning/README.md``). A member has no other skill's actions to mix in where the states of two
+skills look alike, and its TCP-relative actions are normalised over its own demonstrations only (a pick's
+small moves are not squeezed into the range of a place's long carry). Training costs the same per step, so
+the library's time is members x steps; serving runs one forward pass per member a batch names.
 
 What sharing keeps: members are keyed by skill name, and a member trains on every demonstration whose
 instruction is its description, from any dataset of the mix. Two tasks that both name "pick up the red

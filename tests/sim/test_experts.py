@@ -42,6 +42,19 @@ def test_every_fault_kind_leaves_a_stage_to_redo(fault):
     assert out["fault"] == fault and not out["stage_done"] and out["success"]
 
 
+def test_a_skill_demo_goes_on_past_its_stage_and_keeps_it():
+    env = Env("stack3", cameras=())
+    counts = {}
+    for hold in (0, 12):
+        frames: list = []
+        out = run_skill_demo(env, 0, seed=5, fault="handover", hold_steps=hold,
+                             on_frame=lambda obs, a, _s, into=frames: into.append(obs["state"]["proprio"][2]))
+        assert out["success"], "the pick must still be achieved after the extra steps"
+        counts[hold] = frames
+    assert len(counts[12]) == len(counts[0]) + 12
+    assert counts[12][-1] >= counts[0][-1] - 0.005, "the pick sagged after its stage was done"
+
+
 def test_disturbed_skill_demo_records_the_experts_actions_not_the_executed_ones():
     env = Env("stack3", cameras=())
     recorded, executed, step = [], [], env.step
