@@ -45,6 +45,7 @@ def test_skill_demos_use_the_stage_description(tmp_path):
     assert reader.episodes[0]["kind"] == "skill-demo"
     assert reader.task_of(0) == "push the drawer closed with the tape inside"
     assert reader.episodes[0]["meta"]["action_noise_m"] == 0.0
+    assert reader.episodes[0]["meta"]["hold_steps"] == 24  # SKILL_HOLD_STEPS
 
 
 def test_bad_arguments_are_refused():
@@ -54,3 +55,5 @@ def test_bad_arguments_are_refused():
         main(["--task", "stack3", "--out", "/tmp/x", "--action-noise", "0.01"])  # disturbs skill demos only
     with pytest.raises(SystemExit):
         main(["--task", "stack3", "--out", "/tmp/x", "--kind", "skill", "--action-noise", "-1"])
+    with pytest.raises(SystemExit):
+        main(["--task", "stack3", "--out", "/tmp/x", "--kind", "skill", "--hold-steps", "-1"])

@@ -51,3 +51,13 @@ def test_an_impossible_skill_demo_disturbance_is_refused(noise):
     with pytest.raises(ValueError, match="skill_action_noise"):
         ImproveConfig(task="drawer", skill_action_noise=noise)
     assert _parse(["--task", "drawer", "--skill-action-noise", "0.015"])[0].skill_action_noise == 0.015
+
+
+def test_skill_layout_and_hold_steps_are_settings():
+    from services.improve.config import ImproveConfig
+
+    config = _parse(["--task", "drawer", "--per-skill", "false", "--skill-hold-steps", "0"])[0]
+    assert config.per_skill is False and config.skill_hold_steps == 0
+    assert ImproveConfig(task="drawer").per_skill, "one model per skill is the default"
+    with pytest.raises(ValueError, match="skill_hold_steps"):
+        ImproveConfig(task="drawer", skill_hold_steps=-1)
