@@ -35,6 +35,8 @@ LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts 
 
 # Settings a resumed run may change: they do not alter what the finished phases produced.
 RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads"})
+# A run recorded before a setting existed ran with this value of it (what the code did then).
+SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0}
 
 
 class SettingsMismatch(ValueError):
@@ -56,6 +58,7 @@ class State:
             self.data["config"] = config
             self.save()
             return
+        recorded = {**SETTINGS_BEFORE_THEY_EXISTED, **recorded}
         changed = {k: (recorded.get(k), v) for k, v in config.items()
                    if k not in RESUMABLE_CHANGES and recorded.get(k) != v}
         if changed:

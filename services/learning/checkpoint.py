@@ -163,8 +163,10 @@ def _load_skill_set(path: Path, meta: Mapping[str, Any]) -> SkillSet:
         raise CheckpointError(path, "a skill set's meta.json names no members")
     loaded = {}
     for name, directory in members.items():
-        if not isinstance(directory, str) or Path(directory).name != directory:
+        if not isinstance(directory, str) or directory in ("", ".", "..") or Path(directory).name != directory:
             raise CheckpointError(path, f"member {name!r} has a bad directory name {directory!r}")
+        if read_metadata(path / directory).get("layout") is not None:
+            raise CheckpointError(path, f"member {name!r} ({directory}) is not a single skill model")
         member = load_checkpoint(path / directory, kind="skill")
         if set(member.skills) != {name}:
             raise CheckpointError(path, f"member {name!r} ({directory}) holds skills {sorted(member.skills)}")

@@ -7,7 +7,7 @@ A skill library comes in two layouts with one interface (``skills``, ``for_skill
   cube", "pick up the sponge") share weights; one forward pass per batch whatever skills it names.
 * :class:`services.learning.skillset.SkillSet`: one such model per skill, the default of ``skillshot
   improve`` because the shared network mixed up skills whose states look alike (its docstring has the
-  measurement); skills that share a description still share its member's data.
+  measurement); a skill that several tasks' demonstrations describe alike trains one member on all of them.
 
 A skill is usable on its own as a :class:`ChunkPolicy` via ``for_skill``, so the shooter drives the task
 policy and a skill through the same interface.

@@ -82,6 +82,8 @@ class SkillSet(ChunkPolicy):
     def sample_batch(self, observations: Sequence[Observation], noise: np.ndarray | None = None) -> np.ndarray:
         """One forward pass per member that the batch's instructions name; an instruction that is no member's
         description raises ``KeyError`` naming it."""
+        if noise is not None and (np.ndim(noise) != 3 or len(noise) != len(observations)):
+            raise ValueError(f"noise must be [batch={len(observations)}, horizon, action_dim], got {np.shape(noise)}")
         groups: dict[str, list[int]] = {}
         for i, obs in enumerate(observations):
             description = obs.get("instruction")

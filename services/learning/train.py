@@ -237,6 +237,8 @@ def fit(dataset: WindowDataset, config: TrainConfig, *, kind: str = "policy",
         if model_config is not None:
             raise ValueError("fine-tuning keeps the parent's model config; do not pass model_config too")
         model = load_checkpoint(parent, kind=kind)
+        if not isinstance(model, LearnedModel):
+            raise ValueError(f"{parent} is a skill set: fine-tune it member by member (services.trainer.jobs.run)")
         model.parent_checkpoint_id = model.checkpoint_id
         model.update_extra(model_extra or {})
         if stats is None and isinstance(dataset, ArrayWindows):

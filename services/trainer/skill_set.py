@@ -44,14 +44,20 @@ def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_confi
     if parent is not None and not isinstance(parent, SkillSet):
         raise ValueError(f"{job.parent} is one multi-skill model, not a skill set")
     library: dict[str, str] = {**(parent.skills if parent is not None else {}), **job.skills}
+    shared = sorted(d for d in set(library.values()) if list(library.values()).count(d) > 1)
+    if shared:
+        raise ValueError(f"skills of one set need their own descriptions; shared: {shared}")
     members, infos = {}, {}
+    mixes = {name: parts_for(job.data, description) for name, description in library.items()}
+    missing = sorted(name for name, parts in mixes.items()
+                     if not parts and not (parent is not None and name in parent.members))
+    if missing:  # before any training: a library with a skill nothing demonstrates is a wrong config
+        raise ValueError("no demonstration in the training mix is labelled "
+                         + ", ".join(f"{library[n]!r} (skill {n!r})" for n in missing))
     for name, description in library.items():
-        parts = parts_for(job.data, description)
-        kept = parent is not None and name in parent.members
+        parts, kept = mixes[name], parent is not None and name in parent.members
         if not parts:
-            if not kept:
-                raise ValueError(f"no demonstration in the training mix is labelled {description!r} (skill {name!r})")
-            members[name] = parent.members[name]
+            members[name], infos[name] = parent.members[name], _kept(parent.members[name])
             continue
         windows, reader = policy_windows(parts, horizon, images)
         member_parent = Path(job.parent) / parent.checkpoint_meta["members"][name] if kept else None
@@ -63,16 +69,28 @@ def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_confi
             dataset_ids=[p.path for p in job.data], dataset_hash=dataset_hash)
     skills = SkillSet(members)
     skills.parent_checkpoint_id = parent.checkpoint_id if parent is not None else None
-    losses = _mean_losses([info.losses for info in infos.values()])
-    speeds = [info.extra["samples_per_second"] for info in infos.values()]
+    trained = sorted(name for name, info in infos.items() if "kept" not in info.extra)
+    losses = _mean_losses([infos[name].losses for name in trained])
+    speeds = [infos[name].extra["samples_per_second"] for name in trained]
     speed = float(np.mean(speeds)) if speeds else 0.0
-    steps = [info.step for info in infos.values()]
-    step = max(steps) if steps else int((parent.checkpoint_meta or {}).get("step", 0))
-    info = CheckpointInfo(step=step, losses=losses, dataset_ids=[p.path for p in job.data], dataset_hash=dataset_hash,
-                          train_config=config.to_dict(), extra={"samples_per_second": speed, "trained": sorted(infos)})
+    info = CheckpointInfo(step=max(info.step for info in infos.values()), losses=losses,
+                          dataset_ids=[p.path for p in job.data], dataset_hash=dataset_hash,
+                          train_config=config.to_dict(), extra={"samples_per_second": speed, "trained": trained})
     path = save_skill_set(skills, job.out, info, infos)
     return TrainResult(checkpoint_path=path, checkpoint_id=path.name, losses=losses, model=skills,
                        samples_per_second=speed)
+
+
+def _kept(member: Any) -> Any:
+    """The provenance of a member carried over unchanged: its own, with itself as the new copy's parent."""
+    from services.learning.checkpoint import CheckpointInfo
+
+    meta = member.checkpoint_meta or {}
+    member.parent_checkpoint_id = member.checkpoint_id
+    return CheckpointInfo(step=int(meta.get("step", 0)), losses=[tuple(x) for x in meta.get("losses", [])],
+                          dataset_ids=(meta.get("dataset") or {}).get("ids", ()),
+                          dataset_hash=(meta.get("dataset") or {}).get("hash"), train_config=meta.get("train_config"),
+                          extra={**meta.get("extra", {}), "kept": True})
 
 
 def _mean_losses(histories: Sequence[Sequence[tuple[int, float]]]) -> list[tuple[int, float]]:

@@ -31,3 +31,13 @@ def test_a_run_directory_from_before_settings_were_recorded_adopts_the_current_o
     state = State(tmp_path / "state.json")
     state.adopt(settings(tmp_path))
     assert state.done("demos") == {"path": "d0"} and state.data["config"]["task"] == "drawer"
+
+
+def test_a_run_recorded_before_a_setting_existed_resumes_with_the_value_it_ran_with(tmp_path):
+    old = settings(tmp_path, per_skill=False, skill_hold_steps=0)
+    for added in ("per_skill", "skill_hold_steps"):
+        del old[added]
+    (tmp_path / "state.json").write_text(json.dumps({"phases": {}, "rounds": [], "config": old}))
+    State(tmp_path / "state.json").adopt(settings(tmp_path, per_skill=False, skill_hold_steps=0))
+    with pytest.raises(SettingsMismatch, match=r"per_skill False -> True.*skill_hold_steps 0 -> 24"):
+        State(tmp_path / "state.json").adopt(settings(tmp_path))

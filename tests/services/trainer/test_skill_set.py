@@ -1,5 +1,7 @@
 """A skill library of one model per skill: training, routing, checkpoints, fine-tuning."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -76,6 +78,11 @@ def test_fine_tuning_a_skill_set_tunes_members_with_data_and_keeps_the_others(sk
     tuned = load_checkpoint(child.checkpoint_path, kind="skill")
     assert tuned.parent_checkpoint_id == parent.checkpoint_id
     assert tuned.members["pick_red"].parent_checkpoint_id == parent.members["pick_red"].checkpoint_id
+    kept, before = tuned.members["place_red_on_green"], parent.members["place_red_on_green"]
+    assert kept.parent_checkpoint_id == before.checkpoint_id  # a copy, and its history goes with it
+    assert kept.checkpoint_meta["step"] == before.checkpoint_meta["step"] == QUICK["steps"]
+    assert kept.checkpoint_meta["dataset"] == before.checkpoint_meta["dataset"]
+    assert tuned.checkpoint_meta["extra"]["trained"] == ["pick_red"]
     obs, noise = _observation(), np.zeros((1, 16, 7), np.float32)
     place = {**obs, "instruction": LIBRARY["place_red_on_green"]}
     np.testing.assert_array_equal(tuned.sample_batch([place], noise), parent.sample_batch([place], noise))
@@ -89,6 +96,23 @@ def test_fine_tuning_a_skill_set_tunes_members_with_data_and_keeps_the_others(sk
 def test_a_corrupt_member_or_a_bad_set_is_refused_by_name(skill_demos, tmp_path):
     result = run(TrainJob(kind="skill", data=(DataPart(skill_demos),), out=str(tmp_path), skills=LIBRARY,
                           per_skill=True, train=QUICK, model={"text_encoder": "hashed"}))
+    with pytest.raises(ValueError, match="noise must be"):
+        result.model.sample_batch([{**_observation(), "instruction": LIBRARY["pick_red"]}] * 2,
+                                  np.zeros((1, 16, 7), np.float32))
+    from services.learning import TrainConfig, train
+    from services.trainer.data import policy_windows
+    windows, _ = policy_windows([DataPart(skill_demos)], horizon=16, images=False)
+    with pytest.raises(ValueError, match="is a skill set: fine-tune it member by member"):
+        train(windows, TrainConfig(**QUICK), tmp_path, kind="skill", parent=result.checkpoint_path)
+    with pytest.raises(ValueError, match="no demonstration in the training mix is labelled 'pick up the blue cube'"):
+        run(TrainJob(kind="skill", data=(DataPart(skill_demos),), out=str(tmp_path), per_skill=True, train=QUICK,
+                     skills={**LIBRARY, "pick_blue": "pick up the blue cube"}, model={"text_encoder": "hashed"}))
+    with pytest.raises(ValueError, match="skills of one set need their own descriptions"):
+        run(TrainJob(kind="skill", data=(DataPart(skill_demos),), out=str(tmp_path), per_skill=True, train=QUICK,
+                     skills={**LIBRARY, "pick_red_again": LIBRARY["pick_red"]}, model={"text_encoder": "hashed"}))
+    with pytest.raises(ValueError, match="per_skill is for skill libraries"):
+        TrainJob(kind="policy", data=(DataPart(skill_demos),), out=str(tmp_path), per_skill=True)
+
     member = result.checkpoint_path / result.model.checkpoint_meta["members"]["place_red_on_green"]
     weights = member / "model.safetensors"
     weights.write_bytes(weights.read_bytes()[:-16])
@@ -96,8 +120,9 @@ def test_a_corrupt_member_or_a_bad_set_is_refused_by_name(skill_demos, tmp_path)
         load_checkpoint(result.checkpoint_path, kind="skill")
     with pytest.raises(CheckpointError, match="a 'policy' was asked for"):
         load_checkpoint(result.checkpoint_path, kind="policy")
-    with pytest.raises(ValueError, match="no demonstration in the training mix is labelled 'pick up the blue cube'"):
-        run(TrainJob(kind="skill", data=(DataPart(skill_demos),), out=str(tmp_path), per_skill=True, train=QUICK,
-                     skills={**LIBRARY, "pick_blue": "pick up the blue cube"}, model={"text_encoder": "hashed"}))
-    with pytest.raises(ValueError, match="per_skill is for skill libraries"):
-        TrainJob(kind="policy", data=(DataPart(skill_demos),), out=str(tmp_path), per_skill=True)
+    meta_path = result.checkpoint_path / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["members"]["pick_red"] = ""
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="member 'pick_red' has a bad directory name ''"):
+        load_checkpoint(result.checkpoint_path, kind="skill")
