@@ -18,6 +18,7 @@ from tqdm import tqdm
 from shared.dataset import DatasetWriter
 from sim import demos
 from sim.env import Env
+from sim.experts.rollout import SKILL_HOLD_STEPS
 from sim.features import build_features, frame_from
 from sim.registry import TASKS
 
@@ -52,7 +53,7 @@ def expert_demos(task: str, out: Path, n: int, seed: int, cameras: tuple[str, ..
 
 
 def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[str, ...],
-                action_noise_m: float = 0.0, hold_steps: int | None = None) -> dict[str, str]:
+                action_noise_m: float = 0.0, hold_steps: int = SKILL_HOLD_STEPS) -> dict[str, str]:
     """Skill demos of every stage into one dataset (``per_stage`` attempted, failed ones dropped, each
     optionally disturbed: ``sim.experts.rollout.run_skill_demo``); returns the library (stage name ->
     description)."""
@@ -61,8 +62,7 @@ def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[
     for i, stage in enumerate(stages):
         demos.main(["--task", task, "--kind", "skill", "--stage", stage.name, "--n", str(per_stage),
                     "--out", str(out), "--seed", str(seed + i * per_stage), "--cameras", _camera_flag(cameras),
-                    "--action-noise", str(action_noise_m),
-                    *(["--hold-steps", str(hold_steps)] if hold_steps is not None else [])])
+                    "--action-noise", str(action_noise_m), "--hold-steps", str(hold_steps)])
     return {stage.name: stage.description for stage in stages}
 
 

@@ -64,6 +64,14 @@ class CheckpointInfo:
     train_config: Mapping[str, Any] | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
+    @classmethod
+    def of(cls, meta: Mapping[str, Any]) -> CheckpointInfo:
+        """The provenance a checkpoint's ``meta.json`` recorded (what ``_provenance`` wrote)."""
+        dataset = meta.get("dataset") or {}
+        return cls(step=int(meta.get("step", 0)), losses=[tuple(x) for x in meta.get("losses", [])],
+                   dataset_ids=dataset.get("ids", ()), dataset_hash=dataset.get("hash"),
+                   train_config=meta.get("train_config"), extra=dict(meta.get("extra", {})))
+
 
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
@@ -165,9 +173,9 @@ def _load_skill_set(path: Path, meta: Mapping[str, Any]) -> SkillSet:
     for name, directory in members.items():
         if not isinstance(directory, str) or directory in ("", ".", "..") or Path(directory).name != directory:
             raise CheckpointError(path, f"member {name!r} has a bad directory name {directory!r}")
-        if read_metadata(path / directory).get("layout") is not None:
-            raise CheckpointError(path, f"member {name!r} ({directory}) is not a single skill model")
         member = load_checkpoint(path / directory, kind="skill")
+        if not isinstance(member, SkillModel):
+            raise CheckpointError(path, f"member {name!r} ({directory}) is not a single skill model")
         if set(member.skills) != {name}:
             raise CheckpointError(path, f"member {name!r} ({directory}) holds skills {sorted(member.skills)}")
         loaded[name] = member

@@ -9,7 +9,7 @@ a member with none as it was, and trains a skill the job adds from scratch in th
 from __future__ import annotations
 
 import dataclasses
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -44,18 +44,19 @@ def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_confi
     if parent is not None and not isinstance(parent, SkillSet):
         raise ValueError(f"{job.parent} is one multi-skill model, not a skill set")
     library: dict[str, str] = {**(parent.skills if parent is not None else {}), **job.skills}
-    shared = sorted(d for d in set(library.values()) if list(library.values()).count(d) > 1)
+    shared = sorted(d for d, n in Counter(library.values()).items() if n > 1)
     if shared:
         raise ValueError(f"skills of one set need their own descriptions; shared: {shared}")
-    members, infos = {}, {}
+    inherited = set(parent.members) if parent is not None else set()
     mixes = {name: parts_for(job.data, description) for name, description in library.items()}
-    missing = sorted(name for name, parts in mixes.items()
-                     if not parts and not (parent is not None and name in parent.members))
+    trained = sorted(name for name, parts in mixes.items() if parts)
+    missing = sorted(set(library) - set(trained) - inherited)
     if missing:  # before any training: a library with a skill nothing demonstrates is a wrong config
         raise ValueError("no demonstration in the training mix is labelled "
                          + ", ".join(f"{library[n]!r} (skill {n!r})" for n in missing))
+    members, infos = {}, {}
     for name, description in library.items():
-        parts, kept = mixes[name], parent is not None and name in parent.members
+        parts, kept = mixes[name], name in inherited
         if not parts:
             members[name], infos[name] = parent.members[name], _kept(parent.members[name])
             continue
@@ -69,7 +70,6 @@ def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_confi
             dataset_ids=[p.path for p in job.data], dataset_hash=dataset_hash)
     skills = SkillSet(members)
     skills.parent_checkpoint_id = parent.checkpoint_id if parent is not None else None
-    trained = sorted(name for name, info in infos.items() if "kept" not in info.extra)
     losses = _mean_losses([infos[name].losses for name in trained])
     speeds = [infos[name].extra["samples_per_second"] for name in trained]
     speed = float(np.mean(speeds)) if speeds else 0.0
@@ -85,12 +85,8 @@ def _kept(member: Any) -> Any:
     """The provenance of a member carried over unchanged: its own, with itself as the new copy's parent."""
     from services.learning.checkpoint import CheckpointInfo
 
-    meta = member.checkpoint_meta or {}
     member.parent_checkpoint_id = member.checkpoint_id
-    return CheckpointInfo(step=int(meta.get("step", 0)), losses=[tuple(x) for x in meta.get("losses", [])],
-                          dataset_ids=(meta.get("dataset") or {}).get("ids", ()),
-                          dataset_hash=(meta.get("dataset") or {}).get("hash"), train_config=meta.get("train_config"),
-                          extra={**meta.get("extra", {}), "kept": True})
+    return CheckpointInfo.of(member.checkpoint_meta or {})
 
 
 def _mean_losses(histories: Sequence[Sequence[tuple[int, float]]]) -> list[tuple[int, float]]:
