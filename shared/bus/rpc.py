@@ -189,6 +189,9 @@ class StreamClient(Client[R]):
     Replies land in a Zenoh FIFO channel (no Python callback on Zenoh's receive thread) that the
     caller polls: yielding the CPU between polls for the first ``SPIN_S`` (a model reply usually
     comes within it), then sleeping ``POLL_S`` between polls so a long request does not burn a core.
+    A client whose last reply took longer than ``SPIN_S`` (a sim step, a skill beside a critic) skips
+    the spin: on the shooting loop here that spin was ~0.45 ms of the shooter's CPU per executed action
+    (1.35 -> 0.88 ms) for the same control rate, CPU the sim and model servers on the same cores need.
     Measured on this 2-core machine: p50 0.42-0.59 ms vs 0.70-0.85 ms with a callback + queue.
     No better in interleaved A/B runs (same p50 within noise, 0.37-0.47 ms): a blocking ``recv``
     on the channel, server callbacks on Zenoh's receive thread (``indirect=False``), QoS off,
@@ -204,6 +207,7 @@ class StreamClient(Client[R]):
         self._client_id = os.urandom(CLIENT_ID_BYTES)
         self._counter = itertools.count()
         self._lock = threading.Lock()
+        self._spin_s = SPIN_S
         self._replies = session.declare_subscriber(reply_key(key, self._client_id))
         self._publisher = session.declare_publisher(
             request_key(key), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -220,6 +224,8 @@ class StreamClient(Client[R]):
                 reply = self._replies.try_recv()
                 if reply is not None:
                     if reply.attachment is not None and reply.attachment.to_bytes() == correlation:
+                        # Spin on the next call only if this one came back within the spin window.
+                        self._spin_s = SPIN_S if time.monotonic() - started <= SPIN_S else 0.0
                         return _raise_if_error(decode(reply.payload.to_bytes(), self.reply_type), self.service)
                     continue  # the late reply of an earlier call that timed out
                 now = time.monotonic()
@@ -230,7 +236,7 @@ class StreamClient(Client[R]):
                     next_check = now + LIVENESS_POLL_S
                 if now >= deadline:
                     raise RequestTimeout(self.key, self.service, self.timeout)
-                if now - started < SPIN_S:
+                if now - started < self._spin_s:
                     os.sched_yield()
                 else:
                     time.sleep(POLL_S)
