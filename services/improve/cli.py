@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
     try:
         state = Experiment(cfg, bus).run()
-        config = {**dataclasses.asdict(cfg), "n_demos": cfg.n_demos, "n_eval": cfg.n_eval}
+        config = {**cfg.recorded(), "n_demos": cfg.n_demos, "n_eval": cfg.n_eval}
         results = write(state, config, cfg.root)
     except KeyboardInterrupt:
         print("\nskillshot improve: interrupted; run the same command again to resume", file=sys.stderr)

@@ -14,8 +14,10 @@ from shared.service import option
 # Measured (this representation, 3,000 x 256, 20 eval seeds): Stack-3 BC succeeds 0.00 from 10-50 demos
 # (progress 0.01-0.09), 0.00-0.10 from 200, 0.10-0.20 from 400 (progress 0.44-0.56); its shooting rollouts
 # only complete when the policy gets a stage or two right by itself. Drawer: 0.00 from 10 (the paper's 0/20).
+# Stack-3 from the same 400 demos trained 12,000 steps instead of 3,000: 0.07 -> 0.23 [0.10, 0.40] on the loop's
+# 30 evaluation seeds (progress 0.39 -> 0.48; 55 s -> 4.7 min): 3,000 steps is ~5 passes over its 160k frames.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
-    "stack3": {"demos": 400, "eval_episodes": 30},
+    "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 12_000},
     "drawer": {"demos": 10, "eval_episodes": 20},
 }
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
@@ -47,7 +49,8 @@ class ImproveConfig:
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
     rollouts: int = option(20, "shooting rollouts per round")
     eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
-    policy_steps: int = option(3000, "training steps of the initial policy")
+    policy_steps: int = option(0, "training steps of the initial policy (0: the task's default, 12,000 on "
+                                  "Stack-3, 3,000 elsewhere)")
     # One model per skill (services/learning/skillset.py): Stack-3, 40 perturbed starts each, same demos, 4 x
     # 1,500 steps against one model of 3,000: pick_blue 0.50 -> 0.72 (services/learning/README.md).
     per_skill: bool = option(True, "one model per skill (false: one model conditioned on every skill's description)")
@@ -74,7 +77,7 @@ class ImproveConfig:
         if self.task not in TASKS:
             raise ValueError(f"unknown task {self.task!r}; registered: {sorted(TASKS)}")
         check_segment(self.task, "task")
-        for name in ("rounds", "skill_demos", "labelled_rollouts", "rollouts", "policy_steps", "skill_steps",
+        for name in ("rounds", "skill_demos", "labelled_rollouts", "rollouts", "skill_steps",
                      "value_steps", "finetune_steps", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -84,8 +87,8 @@ class ImproveConfig:
             raise ValueError(f"skill_action_noise must be in [0, 0.1) m, got {self.skill_action_noise}")
         if not self.finetune_lr > 0:
             raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
-        if self.demos < 0 or self.eval_episodes < 0:
-            raise ValueError("demos and eval_episodes must be >= 0 (0 = the task's default)")
+        if self.demos < 0 or self.eval_episodes < 0 or self.policy_steps < 0:
+            raise ValueError("demos, eval_episodes and policy_steps must be >= 0 (0 = the task's default)")
         if self.obs_mode not in ("state", "rgb", "rgb+state"):
             raise ValueError(f"obs_mode {self.obs_mode!r} must be state, rgb or rgb+state")
 
@@ -97,6 +100,15 @@ class ImproveConfig:
     @property
     def n_demos(self) -> int:
         return self.demos or TASK_DEFAULTS.get(self.task, {}).get("demos", 10)
+
+    def recorded(self) -> dict[str, Any]:
+        """The settings a run directory keeps (``state.json``): a task default is kept as what it resolved
+        to, so a resume under a later default is told that it differs."""
+        return {**dataclasses.asdict(self), "policy_steps": self.n_policy_steps}
+
+    @property
+    def n_policy_steps(self) -> int:
+        return self.policy_steps or TASK_DEFAULTS.get(self.task, {}).get("policy_steps", 3000)
 
     @property
     def n_eval(self) -> int:

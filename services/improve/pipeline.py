@@ -10,7 +10,6 @@ trainer and model servers; checkpoints reach the servers as latched announcement
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import shutil
@@ -167,7 +166,7 @@ class Experiment:
     def run(self) -> dict[str, Any]:
         cfg = self.cfg
         self.root.mkdir(parents=True, exist_ok=True)
-        self.state.adopt(dataclasses.asdict(cfg))
+        self.state.adopt(cfg.recorded())
         d0 = self._path("d0")
         self._timed("demos", lambda: {"path": str(initial.expert_demos(
             cfg.task, d0, cfg.n_demos, cfg.seeds("demos", 1)[0], self.cameras))})
@@ -177,7 +176,7 @@ class Experiment:
         model = {"obs_mode": cfg.obs_mode}
         policy = self._timed("policy0", lambda: self._train(TrainJob(
             kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=cfg.policy_model(),
-            train=self._training(cfg.policy_steps))))
+            train=self._training(cfg.n_policy_steps))))
         skills = self._timed("skills", lambda: self._train(TrainJob(
             kind="skill", data=(DataPart(str(self._path("skills"))),), out=str(self.root / "checkpoints"),
             model=model, skills=library, per_skill=cfg.per_skill, train=self._training(cfg.skill_steps))))

@@ -1,6 +1,5 @@
 """`<out>/state.json`: a resume must use the settings the run was started with."""
 
-import dataclasses
 import json
 
 import pytest
@@ -9,8 +8,8 @@ from services.improve.config import ImproveConfig
 from services.improve.pipeline import SettingsMismatch, State
 
 
-def settings(tmp_path, **changes):
-    return dataclasses.asdict(ImproveConfig(task="drawer", out=str(tmp_path), **changes))
+def settings(tmp_path, task="drawer", **changes):
+    return ImproveConfig(task=task, out=str(tmp_path), **changes).recorded()
 
 
 def test_the_first_run_records_its_settings(tmp_path):
@@ -41,3 +40,12 @@ def test_a_run_recorded_before_a_setting_existed_resumes_with_the_value_it_ran_w
     State(tmp_path / "state.json").adopt(settings(tmp_path, per_skill=False, skill_hold_steps=0))
     with pytest.raises(SettingsMismatch, match=r"per_skill False -> True.*skill_hold_steps 0 -> 24"):
         State(tmp_path / "state.json").adopt(settings(tmp_path))
+
+
+def test_a_task_default_is_recorded_as_what_it_resolved_to(tmp_path):
+    assert settings(tmp_path)["policy_steps"] == 3000 and settings(tmp_path, "stack3")["policy_steps"] == 12_000
+    old = {**settings(tmp_path, "stack3"), "policy_steps": 3000}  # a Stack-3 run from before its default rose
+    (tmp_path / "state.json").write_text(json.dumps({"phases": {}, "rounds": [], "config": old}))
+    with pytest.raises(SettingsMismatch, match=r"policy_steps 3000 -> 12000"):
+        State(tmp_path / "state.json").adopt(settings(tmp_path, "stack3"))
+    State(tmp_path / "state.json").adopt(settings(tmp_path, "stack3", policy_steps=3000))
