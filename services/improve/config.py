@@ -14,8 +14,9 @@ from shared.service import option
 # Measured (this representation, 3,000 x 256, 20 eval seeds): Stack-3 BC succeeds 0.00 from 10-50 demos
 # (progress 0.01-0.09), 0.00-0.10 from 200, 0.10-0.20 from 400 (progress 0.44-0.56); its shooting rollouts
 # only complete when the policy gets a stage or two right by itself. Drawer: 0.00 from 10 (the paper's 0/20).
-# Stack-3 from the same 400 demos trained 12,000 steps instead of 3,000: 0.07 -> 0.23 [0.10, 0.40] on the loop's
-# 30 evaluation seeds (progress 0.39 -> 0.48; 55 s -> 4.7 min): 3,000 steps is ~5 passes over its 160k frames.
+# Stack-3 from the same 400 demos trained 12,000 steps instead of 3,000 (~5 passes over its 160k frames): success
+# 0.06 -> 0.13, progress 0.35 -> 0.55 (means over 3 training seeds, the loop's 30 evaluation seeds; 0.20s on two of
+# four trainings; docs/results/README.md), 50 s -> 3.2 min.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 12_000},
     "drawer": {"demos": 10, "eval_episodes": 20},
