@@ -39,7 +39,7 @@ REQUEST_SUFFIX = "_req"
 REPLY_SUFFIX = "_rep"
 CLIENT_ID_BYTES = 16
 LIVENESS_POLL_S = 0.05  # while waiting for a stream reply, how often to check the server is still there
-SPIN_S = 0.002  # a stream caller polls its reply channel yielding the CPU this long, then sleeps between polls
+SPIN_S = 0.002  # a caller polls its reply channel yielding the CPU this long, then sleeps between polls
 POLL_S = 0.0002
 MAX_REPLY_PUBLISHERS = 256  # per served key: one per client that used the stream transport
 
@@ -111,6 +111,28 @@ def serve_rpc(session: zenoh.Session, key: str, handler: Callable[[Any], Message
             session.declare_subscriber(request_key(key), dispatch(on_request))]
 
 
+class _ReplyWait:
+    """How a caller polls its reply channel: yielding the CPU for the first ``SPIN_S`` of a call (a model
+    reply usually comes within it), then sleeping ``POLL_S`` between polls so a long request does not burn
+    a core. A client whose last reply took longer than ``SPIN_S`` (a sim step, a skill beside its critic)
+    skips the spin: on the shooting loop here that spin was ~0.45 ms of the shooter's CPU per executed
+    action (1.35 -> 0.88 ms) for the same control rate, CPU the sim and model servers on the same cores
+    need. Polling from Python, not blocking in Zenoh, is also what lets Ctrl-C interrupt a long call at once.
+    """
+
+    def __init__(self) -> None:
+        self._spin_s = SPIN_S
+
+    def pause(self, elapsed: float) -> None:
+        if elapsed < self._spin_s:
+            os.sched_yield()
+        else:
+            time.sleep(POLL_S)
+
+    def replied(self, elapsed: float) -> None:
+        self._spin_s = SPIN_S if elapsed <= SPIN_S else 0.0
+
+
 class Client(ABC, Generic[R]):
     """A typed request client for one key; declared once, reused for every call."""
 
@@ -152,11 +174,21 @@ class QueryClient(Client[R]):
             key, target=zenoh.QueryTarget.BEST_MATCHING, timeout=timeout,
             consolidation=zenoh.ConsolidationMode.NONE,
         )
+        self._wait = _ReplyWait()
 
     def call(self, request: Message) -> R:
         payload = encode(request)
         started = time.monotonic()
-        for reply in self._querier.get(payload=payload):
+        replies = self._querier.get(payload=payload)
+        while True:
+            try:
+                reply = replies.try_recv()
+            except zenoh.ZError:  # the query is finalised (Zenoh's own timeout bounds it) with no reply
+                break
+            if reply is None:
+                self._wait.pause(time.monotonic() - started)
+                continue
+            self._wait.replied(time.monotonic() - started)
             if reply.ok is not None:
                 return _raise_if_error(decode(reply.ok.payload.to_bytes(), self.reply_type), self.service)
             return _raise_if_error(self._error_of(reply.err.payload.to_bytes(), started), self.service)
@@ -187,11 +219,7 @@ class StreamClient(Client[R]):
     """Request/reply over pub/sub with correlation ids and express delivery (lowest latency).
 
     Replies land in a Zenoh FIFO channel (no Python callback on Zenoh's receive thread) that the
-    caller polls: yielding the CPU between polls for the first ``SPIN_S`` (a model reply usually
-    comes within it), then sleeping ``POLL_S`` between polls so a long request does not burn a core.
-    A client whose last reply took longer than ``SPIN_S`` (a sim step, a skill beside a critic) skips
-    the spin: on the shooting loop here that spin was ~0.45 ms of the shooter's CPU per executed action
-    (1.35 -> 0.88 ms) for the same control rate, CPU the sim and model servers on the same cores need.
+    caller polls (:class:`_ReplyWait`).
     Measured on this 2-core machine: p50 0.42-0.59 ms vs 0.70-0.85 ms with a callback + queue.
     No better in interleaved A/B runs (same p50 within noise, 0.37-0.47 ms): a blocking ``recv``
     on the channel, server callbacks on Zenoh's receive thread (``indirect=False``), QoS off,
@@ -207,7 +235,7 @@ class StreamClient(Client[R]):
         self._client_id = os.urandom(CLIENT_ID_BYTES)
         self._counter = itertools.count()
         self._lock = threading.Lock()
-        self._spin_s = SPIN_S
+        self._wait = _ReplyWait()
         self._replies = session.declare_subscriber(reply_key(key, self._client_id))
         self._publisher = session.declare_publisher(
             request_key(key), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -224,8 +252,7 @@ class StreamClient(Client[R]):
                 reply = self._replies.try_recv()
                 if reply is not None:
                     if reply.attachment is not None and reply.attachment.to_bytes() == correlation:
-                        # Spin on the next call only if this one came back within the spin window.
-                        self._spin_s = SPIN_S if time.monotonic() - started <= SPIN_S else 0.0
+                        self._wait.replied(time.monotonic() - started)
                         return _raise_if_error(decode(reply.payload.to_bytes(), self.reply_type), self.service)
                     continue  # the late reply of an earlier call that timed out
                 now = time.monotonic()
@@ -236,10 +263,7 @@ class StreamClient(Client[R]):
                     next_check = now + LIVENESS_POLL_S
                 if now >= deadline:
                     raise RequestTimeout(self.key, self.service, self.timeout)
-                if now - started < self._spin_s:
-                    os.sched_yield()
-                else:
-                    time.sleep(POLL_S)
+                self._wait.pause(now - started)
 
     @property
     def available(self) -> bool:
