@@ -14,11 +14,11 @@ from shared.service import option
 # Measured (this representation, 3,000 x 256, 20 eval seeds): Stack-3 BC succeeds 0.00 from 10-50 demos
 # (progress 0.01-0.09), 0.00-0.10 from 200, 0.10-0.20 from 400 (progress 0.44-0.56); its shooting rollouts
 # only complete when the policy gets a stage or two right by itself. Drawer: 0.00 from 10 (the paper's 0/20).
-# Stack-3 from the same 400 demos trained 12,000 steps instead of 3,000 (~5 passes over its 160k frames): success
-# 0.06 -> 0.13, progress 0.35 -> 0.55 (means over 3 training seeds, the loop's 30 evaluation seeds; 0.20s on two of
-# four trainings; docs/results/README.md), 50 s -> 3.2 min.
+# Stack-3 from the same 400 demos trained longer than 3,000 steps (~5 passes over its 160k frames): 6,000 gave 0.20 /
+# 0.56 (success / progress, 20 seeds), 12,000 0.13 / 0.55 (means over 3 training seeds, 30 seeds; 3,000: 0.06 / 0.35;
+# docs/results/README.md). 8,000 (~3.3 min here) keeps the default run within 20 min (12,000: 21.5 min).
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
-    "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 12_000},
+    "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
     "drawer": {"demos": 10, "eval_episodes": 20},
 }
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
@@ -50,7 +50,7 @@ class ImproveConfig:
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
     rollouts: int = option(20, "shooting rollouts per round")
     eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
-    policy_steps: int = option(0, "training steps of the initial policy (0: the task's default, 12,000 on "
+    policy_steps: int = option(0, "training steps of the initial policy (0: the task's default, 8,000 on "
                                   "Stack-3, 3,000 elsewhere)")
     # One model per skill (services/learning/skillset.py): Stack-3, 40 perturbed starts each, same demos, 4 x
     # 1,500 steps against one model of 3,000: pick_blue 0.50 -> 0.72 (services/learning/README.md).

@@ -43,9 +43,9 @@ def test_a_run_recorded_before_a_setting_existed_resumes_with_the_value_it_ran_w
 
 
 def test_a_task_default_is_recorded_as_what_it_resolved_to(tmp_path):
-    assert settings(tmp_path)["policy_steps"] == 3000 and settings(tmp_path, "stack3")["policy_steps"] == 12_000
+    assert settings(tmp_path)["policy_steps"] == 3000 and settings(tmp_path, "stack3")["policy_steps"] == 8_000
     old = {**settings(tmp_path, "stack3"), "policy_steps": 3000}  # a Stack-3 run from before its default rose
     (tmp_path / "state.json").write_text(json.dumps({"phases": {}, "rounds": [], "config": old}))
-    with pytest.raises(SettingsMismatch, match=r"policy_steps 3000 -> 12000"):
+    with pytest.raises(SettingsMismatch, match=r"policy_steps 3000 -> 8000"):
         State(tmp_path / "state.json").adopt(settings(tmp_path, "stack3"))
     State(tmp_path / "state.json").adopt(settings(tmp_path, "stack3", policy_steps=3000))
