@@ -16,7 +16,8 @@ from shared.service import option
 # only complete when the policy gets a stage or two right by itself. Drawer: 0.00 from 10 (the paper's 0/20).
 # Stack-3 from the same 400 demos trained longer than 3,000 steps (~5 passes over its 160k frames): 6,000 gave 0.20 /
 # 0.56 (success / progress, 20 seeds), 12,000 0.13 / 0.55 (means over 3 training seeds, 30 seeds; 3,000: 0.06 / 0.35;
-# docs/results/README.md). 8,000 (~3.3 min here) keeps the default run within 20 min (12,000: 21.5 min).
+# docs/results/README.md). 8,000 (~2.2 min here) keeps the default run within 20 min (12,000: 16.1 min, and 21.5
+# without the fused optimiser).
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
     "drawer": {"demos": 10, "eval_episodes": 20},
