@@ -101,7 +101,7 @@ class ImproveConfig:
 
     @property
     def n_demos(self) -> int:
-        return self.demos or TASK_DEFAULTS.get(self.task, {}).get("demos", 10)
+        return self.demos or self._task_default("demos", 10)
 
     def recorded(self) -> dict[str, Any]:
         """The settings a run directory keeps (``state.json``): a task default is kept as what it resolved
@@ -110,11 +110,15 @@ class ImproveConfig:
 
     @property
     def n_policy_steps(self) -> int:
-        return self.policy_steps or TASK_DEFAULTS.get(self.task, {}).get("policy_steps", 3000)
+        return self.policy_steps or self._task_default("policy_steps", 3000)
 
     @property
     def n_eval(self) -> int:
-        return self.eval_episodes or TASK_DEFAULTS.get(self.task, {}).get("eval_episodes", 20)
+        return self.eval_episodes or self._task_default("eval_episodes", 20)
+
+    def _task_default(self, name: str, otherwise: int) -> int:
+        """What a setting left at 0 means for this task (``TASK_DEFAULTS``)."""
+        return TASK_DEFAULTS.get(self.task, {}).get(name, otherwise)
 
     @property
     def consecutive_ok(self) -> int:

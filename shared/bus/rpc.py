@@ -117,7 +117,7 @@ class _ReplyWait:
     a core. A client whose last reply took longer than ``SPIN_S`` (a sim step, a skill beside its critic)
     skips the spin: on the shooting loop here that spin was ~0.45 ms of the shooter's CPU per executed
     action (1.35 -> 0.88 ms) for the same control rate, CPU the sim and model servers on the same cores
-    need. Polling from Python, not blocking in Zenoh, is also what lets Ctrl-C interrupt a long call at once.
+    need. Both clients wait in this Python loop rather than in Zenoh, so a signal handler runs between polls.
     """
 
     def __init__(self) -> None:
