@@ -95,11 +95,21 @@ def test_ctrl_c_interrupts_a_long_query_at_once(bus):
     assert client.call(request()).checkpoint == "c1"  # a long-timeout client still returns replies
     with pytest.raises(ServiceUnavailable):  # ...and raises the call's own errors
         bus.client(bus.keys.value("stack3"), ActionChunk, "value", timeout=60.0).call(request())
-    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
+    sent_after = []
+
+    def interrupt():
+        sent_after.append(time.monotonic() - started)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    timer = threading.Timer(0.3, interrupt)
     started = time.monotonic()
-    with pytest.raises(KeyboardInterrupt):
+    timer.start()
+    try:
         client.call(request("sleep:5"))
+    except KeyboardInterrupt:
+        pass
+    else:
+        pytest.fail(f"the call returned after {time.monotonic() - started:.2f} s; SIGINT sent after {sent_after} s")
     assert time.monotonic() - started < 1.5
 
 
