@@ -101,6 +101,9 @@ def test_ctrl_c_interrupts_a_long_query_at_once(bus):
         sent_after.append(time.monotonic() - started)
         os.kill(os.getpid(), signal.SIGINT)
 
+    # A shell without job control starts background jobs with SIGINT ignored, and Python keeps an inherited
+    # SIG_IGN: install Python's own Ctrl-C handler so the test does not depend on how pytest was launched.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.3, interrupt)
     started = time.monotonic()
     timer.start()
@@ -110,6 +113,9 @@ def test_ctrl_c_interrupts_a_long_query_at_once(bus):
         pass
     else:
         pytest.fail(f"the call returned after {time.monotonic() - started:.2f} s; SIGINT sent after {sent_after} s")
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     assert time.monotonic() - started < 1.5
 
 
