@@ -34,6 +34,7 @@ from shared.messages import (
     decode,
     encode,
 )
+from shared.ports import free_port
 
 RUN_ID = "bench-bus"
 REPLY_ACTIONS = np.zeros((16, 7), np.float32)
@@ -149,13 +150,6 @@ def start_server(kind: str, port: int) -> subprocess.Popen:
     if "ready" not in line:
         raise RuntimeError(f"{kind} server failed to start")
     return proc
-
-
-def free_port() -> int:
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def zenoh_latest_window(bus: Bus, seconds: float) -> tuple[float, float, float]:

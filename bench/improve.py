@@ -43,13 +43,14 @@ def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, d
     """A tiny improve round on a launched stack: (the experiment's state, its config as a dict)."""
     import dataclasses
 
-    from services.improve.cli import RUN_ID, STACK, _free_port, _stack_args
+    from services.improve.cli import RUN_ID, STACK, _stack_args
     from services.improve.config import ImproveConfig
     from services.improve.pipeline import Experiment
     from shared.launcher import launch
+    from shared.ports import free_port
 
     cfg = ImproveConfig(task=task, out=str(root / mode), obs_mode=mode, rollouts=rollouts, **TINY)
-    stack, bus = launch(STACK, RUN_ID, port=_free_port(), extra_args=_stack_args(cfg), timeout=120,
+    stack, bus = launch(STACK, RUN_ID, port=free_port(), extra_args=_stack_args(cfg), timeout=120,
                         log_dir=cfg.root / "logs")
     try:
         state = Experiment(cfg, bus, say=lambda line: print(f"  [{mode}] {line}", flush=True)).run()

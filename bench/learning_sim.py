@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import threading
@@ -29,6 +28,7 @@ from services.sim.robot import SimRobot
 from services.trainer.data import DataPart
 from services.trainer.jobs import TrainJob, run
 from shared.bus import Bus, BusConfig
+from shared.ports import free_port
 from sim import demos
 from sim.env import Env
 from sim.experts.perturb import make_stage_start
@@ -37,12 +37,6 @@ EVAL_SEEDS = list(range(900_000, 900_020))
 DEMO_COUNTS = (10, 25, 50, 100, 200, 400)  # D_0 sizes of the BC rows (the paper's policies start from tens)
 SKILL_LIMIT = 100  # M
 HOLD_NOTE = "(+ c x skill_exec actions)"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _train(kind: str, parts, out: Path, steps: int, **job) -> str:
@@ -59,7 +53,7 @@ def bus_latency(checkpoint: str, calls: int, make_obs) -> list[tuple[str, int, f
         started = time.perf_counter()
         policy.sample(obs)
         local.append(time.perf_counter() - started)
-    port = _free_port()
+    port = free_port()
     server = subprocess.Popen([sys.executable, "-m", "services.policy", "--run-id", "bench-learn", "--checkpoint",
                                checkpoint, "--listen", f"tcp/127.0.0.1:{port}", "--task", "stack3"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

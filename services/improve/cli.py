@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import socket
 import sys
 import time
 
@@ -21,15 +20,10 @@ from services.improve.pipeline import Experiment, SettingsMismatch
 from services.improve.report import write
 from shared.bus import Bus, BusConfig
 from shared.launcher import StackFailed, launch
+from shared.ports import free_port
 
 STACK = ["router", "sim", "policy", "skills", "value", "judge", "recorder", "trainer", "shooter"]
 RUN_ID = "improve"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _yes_no(text: str) -> bool:
@@ -88,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.connect:
         bus = Bus(BusConfig(mode="client", connect=(args.connect,)), args.run_id)
     else:
-        port = cfg.port or _free_port()
+        port = cfg.port or free_port()
         print(f"skillshot improve: starting the stack (router tcp/127.0.0.1:{port}, logs in {cfg.root / 'logs'})")
         try:
             stack, bus = launch(STACK, RUN_ID, port=port, extra_args=_stack_args(cfg), timeout=120,

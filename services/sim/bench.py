@@ -7,7 +7,6 @@ interleaved in blocks so machine noise hits both alike.
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import time
@@ -15,17 +14,12 @@ import time
 import numpy as np
 
 from shared.bus import Bus, BusConfig
+from shared.ports import free_port
 from shared.robot import RemoteRobot
 from sim.env import Env
 from sim.experts.rollout import run_task_demo
 
 BLOCKS = 5
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _expert_actions(task: str, steps: int) -> np.ndarray:
@@ -37,7 +31,7 @@ def _expert_actions(task: str, steps: int) -> np.ndarray:
 
 def lockstep_rates(task: str, steps: int = 100) -> dict[str, float]:
     """Control steps/s: ``bus`` (one action per request), ``bus_chunk8`` and ``in_process``."""
-    port = _free_port()
+    port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "services.sim", "--run-id", "bench-sim", "--task", task,
                              "--cameras", "", "--listen", f"tcp/127.0.0.1:{port}", "--publish-frames"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
