@@ -15,9 +15,9 @@ from shared.service import option
 # (progress 0.01-0.09), 0.00-0.10 from 200, 0.10-0.20 from 400 (progress 0.44-0.56); its shooting rollouts
 # only complete when the policy gets a stage or two right by itself. Drawer: 0.00 from 10 (the paper's 0/20).
 # Stack-3 from the same 400 demos trained longer than 3,000 steps (~18 passes over its 42k frames): 6,000 gave 0.20 /
-# 0.56 (success / progress, 20 seeds), 12,000 0.13 / 0.55 (means over 3 training seeds, 30 seeds; 3,000: 0.06 / 0.35;
-# docs/results/README.md). 8,000 (~2 min here) keeps the default run within 20 min: 12.7 min on a quiet machine
-# (docs/results/stack3-8k-default; 12,000: 16.1 min, and 21.5 without the fused optimiser).
+# 0.56 (success / progress, 20 seeds); means over 3 training seeds, 30 seeds: 3,000 0.06 / 0.35, 8,000 0.19 / 0.50,
+# 12,000 0.13 / 0.55 (docs/results/README.md). 8,000 (~2 min here) keeps the default run within 20 min: 12.7 min
+# on a quiet machine (docs/results/stack3-8k-default; 12,000: 16.1 min, and 21.5 without the fused optimiser).
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
     "drawer": {"demos": 10, "eval_episodes": 20},
