@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,16 @@ from services.shooter.metrics import plateau
 def format_rate(value: float | None) -> str:
     """A rate or accuracy for a table: two decimals, "-" where there was nothing to measure."""
     return "-" if value is None else f"{value:.2f}"
+
+
+def of_episodes(rate: float | None, episodes: int | None) -> str:
+    """A per-episode rate with the count it comes from ("0.33 (3 of 9)"): on a few held-out episodes
+    1.00 may be one episode of one."""
+    if rate is None or math.isnan(rate):
+        return format_rate(None)
+    if episodes is None:  # a results.json written before the counts were kept
+        return format_rate(rate)
+    return f"{format_rate(rate)} ({round(rate * episodes)} of {episodes})"
 
 
 def _retained(rollouts: list[dict[str, Any]]) -> tuple[int, int]:
@@ -138,8 +149,10 @@ def _markdown(results: dict[str, Any], config: dict[str, Any]) -> str:
     if trig.get("held_out_episodes"):
         lines += ["", f"Value-model triggers on {trig['held_out_episodes']} held-out labelled episodes: "
                   f"accuracy {format_rate(trig['accuracy'])}, precision {format_rate(trig['precision'])}, recall {format_rate(trig['recall'])}, "
-                  f"failures caught within a horizon {format_rate(trig['failures_caught'])}, "
-                  f"false-alarm episodes {format_rate(trig['false_alarm_episodes'])}."]
+                  f"failure episodes caught within a horizon before the failure "
+                  f"{of_episodes(trig['failures_caught'], trig.get('failure_episodes'))}, "
+                  f"failure-free episodes with a false alarm "
+                  f"{of_episodes(trig['false_alarm_episodes'], trig.get('success_episodes'))}."]
     lines += _timing_table(table[1:])
     lines += ["", "## Wall-clock per phase (s)", "", "| phase | s |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in results["phase_wall_s"].items() if v is not None]
