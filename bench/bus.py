@@ -21,6 +21,7 @@ import subprocess
 import sys
 import threading
 import time
+import timeit
 
 import numpy as np
 
@@ -244,6 +245,23 @@ def stream_rounds(bus: Bus, config: BusConfig, ws, pids: tuple[int, int], rounds
     return out
 
 
+def codec_table() -> str:
+    """Codec cost per message, best of 30 repeats (the CPU work every transport row above pays, and
+    robust to a loaded machine, unlike a round trip)."""
+    request, frame = make_request(), make_frame(1)
+    reply = policy_handler(request)
+    rows = [("policy request (2 x 96x96x3 uint8 + 20 float32)", request, PolicyRequest),
+            ("action chunk reply (16x7 float32)", reply, ActionChunk),
+            ("camera frame (96x96x3 uint8)", frame, Observation)]
+    lines = ["| message | bytes | encode us | decode us |", "|---|---:|---:|---:|"]
+    for name, message, cls in rows:
+        data = encode(message)
+        cost = [min(timeit.repeat(fn, number=200, repeat=30)) / 200 * 1e6
+                for fn in (lambda m=message: encode(m), lambda d=data, c=cls: decode(d, c))]
+        lines.append(f"| {name} | {len(data):,} | {cost[0]:.1f} | {cost[1]:.1f} |")
+    return "\n".join(lines)
+
+
 def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
     from websockets.sync.client import connect
 
@@ -288,6 +306,8 @@ def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
     for name, lat in samples.items():
         p50, p99 = percentiles(lat)
         print(f"| {name} | {p50:.3f} | {p99:.3f} | {p50 / ws_p50:.2f} |")
+    print("\n## Codec: one message through the shared codec, no transport (best of 30 repeats)\n")
+    print(codec_table())
     z50, z99 = percentiles(samples["zenoh stream (pub/sub + correlation id, express)"])
     ratios = [z / w for z, w in zip(stream["every"], stream["websocket"], strict=True)]
     ratio = float(np.median(ratios))

@@ -11,7 +11,6 @@ need pickle or a second schema.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import msgpack
@@ -28,13 +27,28 @@ ALLOWED_DTYPES = frozenset(
 )
 
 
+# dtype -> (its wire string or None when refused, whether the array must be converted to it);
+# filled as dtypes are met (a handful per process), so encoding builds no dtype string per array
+_WIRE_DTYPE: dict[np.dtype, tuple[str | None, bool]] = {}
+
+
+def _wire_dtype(dtype: np.dtype) -> tuple[str | None, bool]:
+    known = _WIRE_DTYPE.get(dtype)
+    if known is None:
+        little = dtype.newbyteorder("<") if dtype.byteorder == ">" else dtype
+        wire = little.str if little.str in ALLOWED_DTYPES else None
+        known = _WIRE_DTYPE[dtype] = (wire, wire != dtype.str)
+    return known
+
+
 def _encode_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
-        dtype = obj.dtype.newbyteorder("<") if obj.dtype.byteorder == ">" else obj.dtype
-        if dtype.str not in ALLOWED_DTYPES:
+        wire, convert = _wire_dtype(obj.dtype)
+        if wire is None:
             raise WireError(f"array dtype {obj.dtype} cannot be sent (allowed: numeric and bool)")
-        arr = np.require(obj, dtype=dtype, requirements="C")
-        return {_ARRAY_TAG: True, "dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.data}
+        if convert or not obj.flags.c_contiguous:
+            obj = np.ascontiguousarray(obj, dtype=wire)
+        return {_ARRAY_TAG: True, "dtype": wire, "shape": list(obj.shape), "data": obj.data}
     if isinstance(obj, np.generic):
         return obj.item()
     raise WireError(f"cannot encode a value of type {type(obj).__name__}")
@@ -48,17 +62,20 @@ def _decode_hook(obj: dict) -> Any:
     if obj.get(_ARRAY_TAG) is not True:
         return obj
     dtype, shape, data = obj.get("dtype"), obj.get("shape"), obj.get("data")
-    itemsize = _ITEMSIZE.get(dtype) if isinstance(dtype, str) else None
-    if itemsize is None:
+    size = _ITEMSIZE.get(dtype) if isinstance(dtype, str) else None
+    if size is None:
         raise WireError(f"array dtype {dtype!r} is not allowed")
-    if not isinstance(shape, list) or not all(type(n) is int and n >= 0 for n in shape):
+    if type(shape) is not list:
         raise WireError(f"array shape {shape!r} is not a list of non-negative ints")
-    if not isinstance(data, bytes | bytearray | memoryview):
+    for n in shape:
+        if type(n) is not int or n < 0:
+            raise WireError(f"array shape {shape!r} is not a list of non-negative ints")
+        size *= n
+    if type(data) is not bytes and not isinstance(data, bytearray | memoryview):
         raise WireError("array data is not bytes")
-    expected = math.prod(shape) * itemsize
-    if len(data) != expected:
-        raise WireError(f"array data has {len(data)} bytes, dtype {dtype} and shape {shape} need {expected}")
-    return np.frombuffer(data, dtype=dtype).reshape(tuple(shape))
+    if len(data) != size:
+        raise WireError(f"array data has {len(data)} bytes, dtype {dtype} and shape {shape} need {size}")
+    return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
 def packb(obj: Any) -> bytes:

@@ -51,30 +51,38 @@ class Message:
     @classmethod
     def field_specs(cls) -> dict[str, tuple[Spec, bool]]:
         """Field name -> (spec, required), computed once per class (hot path)."""
-        cached = cls.__dict__.get("_field_specs_cache")
+        return cls._layout().specs
+
+    @classmethod
+    def _layout(cls) -> _Layout:
+        cached = cls.__dict__.get("_layout_cache")
         if cached is None:
-            cached = {
-                f.name: (f.metadata["spec"],
-                         f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
-                for f in dataclasses.fields(cls)
-            }
-            cls._field_specs_cache = cached
+            cached = _Layout.of(cls)
+            cls._layout_cache = cached
         return cached
 
     def __post_init__(self) -> None:
-        for name, (spec, _) in self.field_specs().items():
-            object.__setattr__(self, name, spec.check(getattr(self, name), name))
+        # The dataclass __init__ has stored the raw values in __dict__; replace them in place
+        # with their checked, canonical form (frozen only guards attribute assignment).
+        values = self.__dict__
+        for name, spec in self._layout().checks:
+            values[name] = spec.check(values[name], name)
 
     def to_wire(self) -> dict[str, Any]:
         """The msgpack-ready map: fields in wire form plus type and version."""
         out: dict[str, Any] = {"type": self.TYPE, "v": self.VERSION}
-        for name, (spec, _) in self.field_specs().items():
-            out[name] = spec.to_wire(getattr(self, name))
+        values = self.__dict__
+        for name, spec in self._layout().checks:
+            out[name] = spec.to_wire(values[name])
         return out
 
     @classmethod
     def from_wire(cls: type[M], data: Any) -> M:
-        """Build and validate from a decoded map; errors name the offending field."""
+        """Build and validate from a decoded map; errors name the offending field.
+
+        Each field is checked once, as construction checks it; the instance is then filled
+        directly instead of through ``__init__``, which would check every field again (decode
+        is the receive path of every message)."""
         if not isinstance(data, dict):
             raise WireError(f"expected a {cls.TYPE} message map, got {type(data).__name__}")
         if data.get("type") != cls.TYPE:
@@ -83,15 +91,49 @@ class Message:
             raise WireError(
                 f"unknown schema version {data.get('v')!r} for {cls.TYPE} (this peer speaks {cls.VERSION})", "v"
             )
-        specs = cls.field_specs()
-        kwargs = {k: v for k, v in data.items() if k in specs}
-        if len(kwargs) != len(data) - 2:
+        layout = cls._layout()
+        specs = layout.specs
+        present = 2
+        for name in data:
+            if name in specs:
+                present += 1
+        if present != len(data):
             unknown = sorted(set(data) - set(specs) - {"type", "v"})
             raise WireError(f"unknown field(s) {unknown} for {cls.TYPE} v{cls.VERSION}", unknown[0])
-        for name, (_, required) in specs.items():
-            if required and name not in kwargs:
+        for name in layout.required:
+            if name not in data:
                 raise WireError("required field is missing", name)
-        return cls(**kwargs)
+        values = {}
+        defaults = layout.defaults
+        for name, spec in layout.checks:
+            value = data[name] if name in data else defaults[name]()
+            values[name] = spec.check(value, name)
+        message = cls.__new__(cls)
+        message.__dict__.update(values)
+        return message
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """A message class's fields in the form the hot paths want, built once per class."""
+
+    specs: dict[str, tuple[Spec, bool]]  # name -> (spec, required)
+    checks: tuple[tuple[str, Spec], ...]  # (name, spec) in field order
+    required: tuple[str, ...]  # fields without a default
+    defaults: dict[str, Any]  # name -> zero-argument callable giving the default
+
+    @staticmethod
+    def of(cls: type) -> _Layout:
+        specs, defaults = {}, {}
+        for f in dataclasses.fields(cls):
+            if f.default_factory is not dataclasses.MISSING:
+                defaults[f.name] = f.default_factory
+            elif f.default is not dataclasses.MISSING:
+                defaults[f.name] = lambda value=f.default: value
+            specs[f.name] = (f.metadata["spec"], f.name not in defaults)
+        return _Layout(specs=specs, checks=tuple((name, spec) for name, (spec, _) in specs.items()),
+                       required=tuple(name for name, (_, required) in specs.items() if required),
+                       defaults=defaults)
 
 
 # --- robot I/O -----------------------------------------------------------------------------

@@ -8,7 +8,6 @@ field (see :mod:`shared.messages`), so validation rules live next to the field t
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -92,9 +91,11 @@ class Array(Spec):
     shape: tuple[int | None, ...] | None = None  # None = any rank
     finite: bool = True  # refuse NaN / inf (floats only)
 
-    @functools.cached_property
-    def _dtype(self) -> np.dtype:  # built once per spec, not per checked array
-        return np.dtype(self.dtype)
+    def __post_init__(self) -> None:
+        # Built once per spec, not per checked array: arrays are checked on every message.
+        dtype = np.dtype(self.dtype)
+        object.__setattr__(self, "_dtype", dtype)
+        object.__setattr__(self, "_check_finite", self.finite and dtype.kind == "f")
 
     def check(self, value, path):
         if not isinstance(value, np.ndarray):
@@ -111,9 +112,15 @@ class Array(Spec):
             if not ok:
                 want = tuple("*" if n is None else n for n in self.shape)
                 raise WireError(f"shape {value.shape} where {want} is required", path)
-        if self.finite and value.dtype.kind == "f" and not np.isfinite(value).all():
+        if self._check_finite and not _all_finite(value):
             raise WireError("contains NaN or inf", path)
         return value
+
+
+def _all_finite(value: np.ndarray) -> bool:
+    # count_nonzero is C all the way down; ndarray.all() goes through a Python wrapper that
+    # costs ~2x on the small arrays messages carry.
+    return np.count_nonzero(np.isfinite(value)) == value.size
 
 
 @dataclass(frozen=True)

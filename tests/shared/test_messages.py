@@ -130,3 +130,25 @@ def test_all_messages_round_trip():
     ]
     for message in samples:
         assert type(decode(encode(message))) is type(message)
+
+
+def test_decoded_message_equals_the_constructed_one_and_gets_fresh_defaults():
+    # decode fills the instance without __init__: the result must be indistinguishable from construction
+    sent = JudgeRequest(question="select", robot_id="r0", instruction="stack", stages=["pick", "place"],
+                        skills=[SkillDescription(name="pick", description="pick up the cube")])
+    got = decode(encode(sent), JudgeRequest)
+    assert got == sent and got.stages == ("pick", "place") and got.cameras == {} and got.stage is None
+    first, second = decode(encode(Command(name="flush"))), decode(encode(Command(name="flush")))
+    assert first.args == {} and first.args is not second.args
+    with pytest.raises(AttributeError):
+        got.question = "verify"
+
+
+def test_finite_check_accepts_large_values_and_refuses_any_non_finite():
+    big = np.full((16, 7), 3e38, np.float32)  # finite, though their squares and sum overflow float32
+    assert ActionChunk(actions=big, source="policy").actions is big
+    for bad in (np.nan, np.inf, -np.inf):
+        actions = big.copy()
+        actions[15, 6] = bad
+        with pytest.raises(WireError, match="actions: contains NaN or inf"):
+            ActionChunk(actions=actions, source="policy")
