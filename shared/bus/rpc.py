@@ -223,8 +223,9 @@ class StreamClient(Client[R]):
     Measured on this 2-core machine: p50 0.42-0.59 ms vs 0.70-0.85 ms with a callback + queue.
     No better in interleaved A/B runs (same p50 within noise, 0.37-0.47 ms): a blocking ``recv``
     on the channel, server callbacks on Zenoh's receive thread (``indirect=False``), QoS off,
-    batching off, shared memory off. Of a ~0.37 ms call, ~0.18 ms is the codec and handler (3-5x
-    their in-process cost: cold caches on a loaded machine) and ~0.18 ms the two Zenoh transits.
+    batching off, shared memory off. Of a 0.33-0.38 ms call on a quiet machine, the codec and handler
+    are ~0.07 ms in-process (bench/bus.py's codec table; more with cold caches on a loaded machine) and
+    the rest is the two Zenoh transits and the thread wake-ups on both sides.
     Calls on one client are serialised (a lock); use one client per thread for concurrency.
     """
 
