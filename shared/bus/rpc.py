@@ -21,6 +21,7 @@ import os
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any, Generic, TypeVar
@@ -39,7 +40,11 @@ REQUEST_SUFFIX = "_req"
 REPLY_SUFFIX = "_rep"
 CLIENT_ID_BYTES = 16
 LIVENESS_POLL_S = 0.05  # while waiting for a stream reply, how often to check the server is still there
-SPIN_S = 0.002  # a caller polls its reply channel yielding the CPU this long, then sleeps between polls
+RECENT_CALLS = 8  # a caller's doze is planned from its fastest of this many recent replies
+DOZE_MARGIN_S = 0.00025  # it wakes this long before that reply would be due (a sleep overshoots ~0.1 ms)
+MIN_DOZE_S = 0.0002  # a shorter doze is not worth a sleep: spin from the start
+DOZE_STEP_S = 0.01  # the longest single sleep of a doze (a train request dozes for minutes)
+SPIN_S = 0.0005  # after the doze, a caller polls yielding the CPU this long, then sleeps between polls
 POLL_S = 0.0002
 MAX_REPLY_PUBLISHERS = 256  # per served key: one per client that used the stream transport
 
@@ -112,25 +117,36 @@ def serve_rpc(session: zenoh.Session, key: str, handler: Callable[[Any], Message
 
 
 class _ReplyWait:
-    """How a caller polls its reply channel: yielding the CPU for the first ``SPIN_S`` of a call (a model
-    reply usually comes within it), then sleeping ``POLL_S`` between polls so a long request does not burn
-    a core. A client whose last reply took longer than ``SPIN_S`` (a sim step, a skill beside its critic)
-    skips the spin: on the shooting loop here that spin was ~0.45 ms of the shooter's CPU per executed
-    action (1.35 -> 0.88 ms) for the same control rate, CPU the sim and model servers on the same cores
-    need. Both clients wait in this Python loop rather than in Zenoh, so a signal handler runs between polls.
+    """How a caller polls its reply channel without burning the core its server needs.
+
+    It dozes (sleeps, in steps of at most ``DOZE_STEP_S``) until shortly before its fastest recent reply
+    was due, then yields the CPU in a tight poll for ``SPIN_S``, then sleeps ``POLL_S`` between polls.
+    A model server and its caller share this machine's 2 cores, and a core busy in a spin loop slows a
+    torch forward on the other one by 40 % or more here, so a caller that spins through a 1.5 ms policy
+    call slows the very reply it waits for. Dozing through the part of the call it knows from experience
+    frees that core and still wakes in time for a reply as fast as the fastest recent one. Through the
+    policy server (``state`` policy, interleaved blocks) p50 was 1.95-2.19 ms against 2.00-2.58 ms with
+    the 2 ms spin this replaced, and the caller's CPU per call 0.47-0.55 ms against 0.90-1.30 ms; round
+    trips shorter than ``MIN_DOZE_S`` plus the margin spin as before. Both clients wait in this Python
+    loop rather than in Zenoh, so a signal handler runs between polls.
     """
 
     def __init__(self) -> None:
-        self._spin_s = SPIN_S
+        self._recent: deque[float] = deque(maxlen=RECENT_CALLS)
+        self._doze_s = 0.0
 
     def pause(self, elapsed: float) -> None:
-        if elapsed < self._spin_s:
+        if elapsed < self._doze_s:  # in steps, so the caller's liveness and deadline checks keep running
+            time.sleep(min(self._doze_s - elapsed, DOZE_STEP_S))
+        elif elapsed < self._doze_s + SPIN_S:
             os.sched_yield()
         else:
             time.sleep(POLL_S)
 
     def replied(self, elapsed: float) -> None:
-        self._spin_s = SPIN_S if elapsed <= SPIN_S else 0.0
+        self._recent.append(elapsed)
+        doze = min(self._recent) - DOZE_MARGIN_S
+        self._doze_s = doze if doze >= MIN_DOZE_S else 0.0
 
 
 class Client(ABC, Generic[R]):
