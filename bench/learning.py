@@ -7,8 +7,9 @@ batch 1, p50 <= 2 ms in-process on this CPU; a 3,000-step, batch-256 ``state`` r
 
     python bench/learning.py [--threads 1] [--latency-calls 300] [--train-steps 200]
 
-Also the chunk latency through a policy-server process (1 and 8 concurrent clients, as a ratio to
-in-process); ``--sim`` adds the sim experiments of ``bench/learning_sim.py`` (BC success vs number of
+Also the chunk latency through a policy-server process: one client in blocks interleaved with
+in-process blocks (as a ratio to in-process, and the ms the bus adds: target <= bench/bus.py's round
+trip), then 8 concurrent clients; ``--sim`` adds the sim experiments of ``bench/learning_sim.py`` (BC success vs number of
 demos, each skill's success from perturbed starts, the value model's trigger accuracy).
 """
 
@@ -143,7 +144,9 @@ def bus_latency_rows(args: argparse.Namespace) -> list[Row]:
         path = train(windows, config, out, model_config=model_config("state")).checkpoint_path
         rows = bus_latency(str(path), args.latency_calls, lambda: observation(windows, 0, "state"))
     base = rows[0][2]
-    return [Row(f"policy chunk p50 / p99 ms, {name}", "state", batch, p50, "ms", f"p99 {p99:.2f}",
+    # The issue's target for the one-client row: the bus adds no more than bench/bus.py's round trip.
+    return [Row(f"policy chunk p50 / p99 ms, {name}", "state", batch, p50, "ms",
+                f"p99 {p99:.2f}" + (f", bus adds {p50 - base:.2f} ms" if batch == 1 and p50 != base else ""),
                 f"{p50 / base:.2f} x in-process") for name, batch, p50, p99 in rows]
 
 

@@ -44,42 +44,51 @@ def _train(kind: str, parts, out: Path, steps: int, **job) -> str:
         "steps": steps, "batch_size": 256, "num_threads": 2, "progress": False}, **job)).checkpoint_path)
 
 
-def bus_latency(checkpoint: str, calls: int, make_obs) -> list[tuple[str, int, float, float]]:
-    """(transport, batch, p50 ms, p99 ms) for in-process and through a policy server process."""
+def bus_latency(checkpoint: str, calls: int, make_obs, blocks: int = 10) -> list[tuple[str, int, float, float]]:
+    """(transport, batch, p50 ms, p99 ms) in-process and through a policy server process: one client in
+    ``blocks`` blocks interleaved with in-process blocks (machine noise hits both alike), then 8
+    concurrent clients."""
     policy = load_checkpoint(checkpoint, kind="policy")
     obs = make_obs()
-    local = []
-    for _ in range(calls):
-        started = time.perf_counter()
-        policy.sample(obs)
-        local.append(time.perf_counter() - started)
+
+    def timed(sample, n: int) -> list[float]:
+        out = []
+        for _ in range(n):
+            started = time.perf_counter()
+            sample(obs)
+            out.append(time.perf_counter() - started)
+        return out
+
     port = free_port()
     server = subprocess.Popen([sys.executable, "-m", "services.policy", "--run-id", "bench-learn", "--checkpoint",
                                checkpoint, "--listen", f"tcp/127.0.0.1:{port}", "--task", "stack3"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    rows = [("in-process", 1, *_ms(local))]
     try:
         with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), "bench-learn") as bus:
-            for batch in (1, 8):
-                clients = [PolicyClient(bus, bus.keys.policy("stack3")) for _ in range(batch)]
-                if not clients[0].wait_available(60):
-                    raise RuntimeError("policy server did not start")
-                for c in clients:
-                    c.sample(obs)
-                samples: list[float] = []
+            clients = [PolicyClient(bus, bus.keys.policy("stack3")) for _ in range(8)]
+            if not clients[0].wait_available(60):
+                raise RuntimeError("policy server did not start")
+            for c in clients:
+                timed(c.sample, 20)
+            timed(policy.sample, 20)
+            local, remote = [], []
+            per_block = max(1, calls // blocks)
+            for _ in range(blocks):
+                local += timed(policy.sample, per_block)
+                remote += timed(clients[0].sample, per_block)
+            rows = [("in-process", 1, *_ms(local)), ("bus (1 client)", 1, *_ms(remote))]
+            samples: list[float] = []
+            per_client = calls // len(clients) + 1
 
-                def hammer(client, samples=samples, n=calls // batch + 1):
-                    for _ in range(n):
-                        started = time.perf_counter()
-                        client.sample(obs)
-                        samples.append(time.perf_counter() - started)
+            def hammer(client, samples=samples, n=per_client):
+                samples.extend(timed(client.sample, n))
 
-                threads = [threading.Thread(target=hammer, args=(c,)) for c in clients]
-                for t in threads:
-                    t.start()
-                for t in threads:
-                    t.join()
-                rows.append((f"bus ({batch} concurrent client{'s' if batch > 1 else ''})", batch, *_ms(samples)))
+            threads = [threading.Thread(target=hammer, args=(c,)) for c in clients]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            rows.append(("bus (8 concurrent clients)", 8, *_ms(samples)))
     finally:
         server.terminate()
         server.wait(timeout=20)
