@@ -44,7 +44,8 @@ RECENT_CALLS = 8  # a caller's doze is planned from its fastest of this many rec
 DOZE_MARGIN_S = 0.00025  # it wakes this long before that reply would be due (a sleep overshoots ~0.1 ms)
 MIN_DOZE_S = 0.0002  # a shorter doze is not worth a sleep: spin from the start
 DOZE_STEP_S = 0.01  # the longest single sleep of a doze (a train request dozes for minutes)
-SPIN_S = 0.0005  # after the doze, a caller polls yielding the CPU this long, then sleeps between polls
+SPIN_S = 0.002  # a caller that does not doze (fast round trips) polls yielding the CPU this long
+DOZED_SPIN_S = 0.0005  # after a doze it yields this long; then both sleep POLL_S between polls
 POLL_S = 0.0002
 MAX_REPLY_PUBLISHERS = 256  # per served key: one per client that used the stream transport
 
@@ -120,25 +121,25 @@ class _ReplyWait:
     """How a caller polls its reply channel without burning the core its server needs.
 
     It dozes (sleeps, in steps of at most ``DOZE_STEP_S``) until shortly before its fastest recent reply
-    was due, then yields the CPU in a tight poll for ``SPIN_S``, then sleeps ``POLL_S`` between polls.
+    was due, then yields the CPU in a tight poll for ``DOZED_SPIN_S``, then sleeps ``POLL_S`` between
+    polls; a caller of round trips too short to doze on spins for ``SPIN_S`` first, as before.
     A model server and its caller share this machine's 2 cores, and a core busy in a spin loop slows a
     torch forward on the other one by 40 % or more here, so a caller that spins through a 1.5 ms policy
     call slows the very reply it waits for. Dozing through the part of the call it knows from experience
     frees that core and still wakes in time for a reply as fast as the fastest recent one. Through the
     policy server (``state`` policy, interleaved blocks) p50 was 1.95-2.19 ms against 2.00-2.58 ms with
-    the 2 ms spin this replaced, and the caller's CPU per call 0.47-0.55 ms against 0.90-1.30 ms; round
-    trips shorter than ``MIN_DOZE_S`` plus the margin spin as before. Both clients wait in this Python
-    loop rather than in Zenoh, so a signal handler runs between polls.
+    the 2 ms spin this replaced, and the caller's CPU per call 0.47-0.55 ms against 0.90-1.30 ms. Both
+    clients wait in this Python loop rather than in Zenoh, so a signal handler runs between polls.
     """
 
     def __init__(self) -> None:
         self._recent: deque[float] = deque(maxlen=RECENT_CALLS)
-        self._doze_s = 0.0
+        self._doze_s, self._spin_until_s = 0.0, SPIN_S
 
     def pause(self, elapsed: float) -> None:
         if elapsed < self._doze_s:  # in steps, so the caller's liveness and deadline checks keep running
             time.sleep(min(self._doze_s - elapsed, DOZE_STEP_S))
-        elif elapsed < self._doze_s + SPIN_S:
+        elif elapsed < self._spin_until_s:
             os.sched_yield()
         else:
             time.sleep(POLL_S)
@@ -147,6 +148,7 @@ class _ReplyWait:
         self._recent.append(elapsed)
         doze = min(self._recent) - DOZE_MARGIN_S
         self._doze_s = doze if doze >= MIN_DOZE_S else 0.0
+        self._spin_until_s = self._doze_s + DOZED_SPIN_S if self._doze_s else SPIN_S
 
 
 class Client(ABC, Generic[R]):

@@ -36,7 +36,7 @@ def test_a_slow_call_dozes_until_just_before_its_fastest_recent_reply(waits):
     doze = 0.0015 - rpc.DOZE_MARGIN_S
     wait.pause(0.0)
     wait.pause(doze)  # doze over: spin, as a reply is now due
-    wait.pause(doze + rpc.SPIN_S + 1e-4)  # late reply: poll without burning the core
+    wait.pause(doze + rpc.DOZED_SPIN_S + 1e-4)  # late reply: poll without burning the core
     assert waits[0] == ("sleep", pytest.approx(doze))
     assert waits[1:] == [("yield", None), ("sleep", rpc.POLL_S)]
 
