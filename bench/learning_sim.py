@@ -44,9 +44,10 @@ def _train(kind: str, parts, out: Path, steps: int, **job) -> str:
         "steps": steps, "batch_size": 256, "num_threads": 2, "progress": False}, **job)).checkpoint_path)
 
 
-def bus_latency(checkpoint: str, calls: int, make_obs, blocks: int = 10) -> list[tuple[str, int, float, float]]:
+def bus_latency(checkpoint: str, calls: int, make_obs, block: int = 100) -> list[tuple[str, int, float, float]]:
     """(transport, batch, p50 ms, p99 ms) in-process and through a policy server process: one client in
-    ``blocks`` blocks interleaved with in-process blocks (machine noise hits both alike), then 8
+    blocks of ``block`` calls interleaved with in-process blocks (machine noise hits both alike; a block
+    long enough that the first calls after a switch, on cold caches, do not set the median), then 8
     concurrent clients."""
     policy = load_checkpoint(checkpoint, kind="policy")
     obs = make_obs()
@@ -72,10 +73,9 @@ def bus_latency(checkpoint: str, calls: int, make_obs, blocks: int = 10) -> list
                 timed(c.sample, 20)
             timed(policy.sample, 20)
             local, remote = [], []
-            per_block = max(1, calls // blocks)
-            for _ in range(blocks):
-                local += timed(policy.sample, per_block)
-                remote += timed(clients[0].sample, per_block)
+            for _ in range(max(1, calls // block)):
+                local += timed(policy.sample, block)
+                remote += timed(clients[0].sample, block)
             rows = [("in-process", 1, *_ms(local)), ("bus (1 client)", 1, *_ms(remote))]
             samples: list[float] = []
             per_client = calls // len(clients) + 1
