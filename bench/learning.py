@@ -146,7 +146,7 @@ def bus_latency_rows(args: argparse.Namespace) -> list[Row]:
     base = rows[0][2]
     # The target for the one-client row: the bus adds no more than bench/bus.py's round trip.
     return [Row(f"policy chunk p50 / p99 ms, {name}", "state", batch, p50, "ms",
-                f"p99 {p99:.2f}" + (f", bus adds {p50 - base:.2f} ms" if batch == 1 and p50 != base else ""),
+                f"p99 {p99:.2f}" + (f", bus adds {p50 - base:.2f} ms" if name == "bus (1 client)" else ""),
                 f"{p50 / base:.2f} x in-process") for name, batch, p50, p99 in rows]
 
 

@@ -49,11 +49,6 @@ class Message:
     VERSION: ClassVar[int] = 1
 
     @classmethod
-    def field_specs(cls) -> dict[str, tuple[Spec, bool]]:
-        """Field name -> (spec, required), computed once per class (hot path)."""
-        return cls._layout().specs
-
-    @classmethod
     def _layout(cls) -> _Layout:
         cached = cls.__dict__.get("_layout_cache")
         if cached is None:
@@ -92,13 +87,12 @@ class Message:
                 f"unknown schema version {data.get('v')!r} for {cls.TYPE} (this peer speaks {cls.VERSION})", "v"
             )
         layout = cls._layout()
-        specs = layout.specs
         present = 2
         for name in data:
-            if name in specs:
+            if name in layout.names:
                 present += 1
         if present != len(data):
-            unknown = sorted(set(data) - set(specs) - {"type", "v"})
+            unknown = sorted(set(data) - layout.names - {"type", "v"})
             raise WireError(f"unknown field(s) {unknown} for {cls.TYPE} v{cls.VERSION}", unknown[0])
         for name in layout.required:
             if name not in data:
@@ -117,23 +111,24 @@ class Message:
 class _Layout:
     """A message class's fields in the form the hot paths want, built once per class."""
 
-    specs: dict[str, tuple[Spec, bool]]  # name -> (spec, required)
     checks: tuple[tuple[str, Spec], ...]  # (name, spec) in field order
+    names: frozenset[str]  # every field's name
     required: tuple[str, ...]  # fields without a default
     defaults: dict[str, Any]  # name -> zero-argument callable giving the default
 
     @staticmethod
     def of(cls: type) -> _Layout:
-        specs, defaults = {}, {}
+        checks, required, defaults = [], [], {}
         for f in dataclasses.fields(cls):
+            checks.append((f.name, f.metadata["spec"]))
             if f.default_factory is not dataclasses.MISSING:
                 defaults[f.name] = f.default_factory
             elif f.default is not dataclasses.MISSING:
                 defaults[f.name] = lambda value=f.default: value
-            specs[f.name] = (f.metadata["spec"], f.name not in defaults)
-        return _Layout(specs=specs, checks=tuple((name, spec) for name, (spec, _) in specs.items()),
-                       required=tuple(name for name, (_, required) in specs.items() if required),
-                       defaults=defaults)
+            else:
+                required.append(f.name)
+        return _Layout(checks=tuple(checks), names=frozenset(name for name, _ in checks),
+                       required=tuple(required), defaults=defaults)
 
 
 # --- robot I/O -----------------------------------------------------------------------------
