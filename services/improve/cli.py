@@ -32,13 +32,17 @@ def _yes_no(text: str) -> bool:
     return text.lower() in ("1", "true", "yes", "on")
 
 
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(name.strip() for name in text.split(",") if name.strip())
+
+
 def _parse(argv: list[str]) -> tuple[ImproveConfig, argparse.Namespace]:
     parser = argparse.ArgumentParser(prog="skillshot improve", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a short run (2 rounds, small data, few steps)")
     parser.add_argument("--connect", help="use the running stack behind this router instead of starting one")
     parser.add_argument("--run-id", default=RUN_ID, help="run id of the stack (with --connect)")
     for f in dataclasses.fields(ImproveConfig):
-        kind = _yes_no if isinstance(f.default, bool) else type(f.default)
+        kind = _yes_no if isinstance(f.default, bool) else _names if isinstance(f.default, tuple) else type(f.default)
         parser.add_argument("--" + f.name.replace("_", "-"), type=kind, default=None,
                             help=f"{f.metadata.get('help', '')} (default: {f.default!r})")
     args = parser.parse_args(argv)

@@ -57,6 +57,10 @@ class ImproveConfig:
     # 1,500 steps against one model of 3,000: pick_blue 0.50 -> 0.72 (services/learning/README.md).
     per_skill: bool = option(True, "one model per skill (false: one model conditioned on every skill's description)")
     skill_steps: int = option(1500, "training steps of each skill model (of the one model without per_skill)")
+    # Stack-3: repairs accepted in 0.27 of skill trials with the width seen, 0.41-0.44 without
+    # (services.trainer.jobs.SKILL_MASKED_PROPRIO).
+    skill_masked_proprio: tuple[str, ...] = option(("width",), "proprio features the skills read as zero "
+                                                               "(names of sim.spec.PROPRIO_NAMES; empty: none)")
     value_steps: int = option(2000, "training steps of the value model")
     finetune_steps: int = option(1500, "steps of each round's fine-tune from the previous checkpoint")
     # Below a fresh model's: a fine-tune adjusts the policy, it does not relearn it.
@@ -91,6 +95,11 @@ class ImproveConfig:
             raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
         if self.demos < 0 or self.eval_episodes < 0 or self.policy_steps < 0:
             raise ValueError("demos, eval_episodes and policy_steps must be >= 0 (0 = the task's default)")
+        from sim.spec import PROPRIO_NAMES
+
+        unknown = sorted(set(self.skill_masked_proprio) - set(PROPRIO_NAMES))
+        if unknown:
+            raise ValueError(f"skill_masked_proprio: unknown proprio features {unknown}; known: {list(PROPRIO_NAMES)}")
         if self.obs_mode not in ("state", "rgb", "rgb+state"):
             raise ValueError(f"obs_mode {self.obs_mode!r} must be state, rgb or rgb+state")
 
@@ -106,7 +115,8 @@ class ImproveConfig:
     def recorded(self) -> dict[str, Any]:
         """The settings a run directory keeps (``state.json``): a task default is kept as what it resolved
         to, so a resume under a later default is told that it differs."""
-        return {**dataclasses.asdict(self), "policy_steps": self.n_policy_steps}
+        settings = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        return {**settings, "policy_steps": self.n_policy_steps}  # lists: as state.json gives them back
 
     @property
     def n_policy_steps(self) -> int:

@@ -35,7 +35,7 @@ LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts 
 # Settings a resumed run may change: they do not alter what the finished phases produced.
 RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads"})
 # A run recorded before a setting existed ran with this value of it (what the code did then).
-SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0}
+SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": []}
 
 
 class SettingsMismatch(ValueError):
@@ -179,7 +179,8 @@ class Experiment:
             train=self._training(cfg.n_policy_steps))))
         skills = self._timed("skills", lambda: self._train(TrainJob(
             kind="skill", data=(DataPart(str(self._path("skills"))),), out=str(self.root / "checkpoints"),
-            model=model, skills=library, per_skill=cfg.per_skill, train=self._training(cfg.skill_steps))))
+            model={**model, "masked_proprio": cfg.skill_masked_proprio}, skills=library, per_skill=cfg.per_skill,
+            train=self._training(cfg.skill_steps))))
         labelled = self._path("labelled")
         n_train = max(1, (2 * cfg.labelled_rollouts) // 3)
         self._timed("labelled", lambda: {"path": str(initial.labelled_rollouts(

@@ -89,6 +89,11 @@ class ModelConfig(JsonConfig):
     # object and the gripper are. Empty disables; see relative_position_indices to derive it from names.
     relative_positions: tuple[int, ...] = ()
     relative_scale: float = 0.1
+    # Indices of proprio inputs the encoder reads as zero (the relative and yaw features above still come from
+    # the raw values). Empty disables. The trainer masks the commanded gripper width of skills by default
+    # (services.trainer.jobs.SKILL_MASKED_PROPRIO): a skill that sees half-closed fingers keeps closing them,
+    # wherever the cube is; the finger-contact flags still tell it whether it holds something.
+    masked_proprio: tuple[int, ...] = ()
     # Add sin / cos of the gripper yaw and of twice it (the two-jaw gripper looks the same every half turn) to
     # the state input: the rotation vector's z wraps at +-pi, which a push at yaw pi crosses back and forth.
     # None: the model kind decides (skills yes, task policies no, as for relative_actions).
@@ -158,6 +163,8 @@ class ModelConfig(JsonConfig):
         for name in ("proprio_dim", "action_dim", "horizon", "cond_dim", "hidden_dim", "num_layers",
                      "time_embed_dim", "text_dim", "num_inference_steps", "cnn_keypoints"):
             _require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        _require(all(0 <= i < self.proprio_dim for i in self.masked_proprio),
+                 f"masked_proprio indices must lie in [0, {self.proprio_dim}), got {self.masked_proprio}")
         _require(self.encoder_layers >= 0, f"encoder_layers must be >= 0, got {self.encoder_layers}")
         _require(self.objects_dim >= 0, f"objects_dim must be >= 0, got {self.objects_dim}")
         _require(1 <= self.n_action_steps <= self.horizon,

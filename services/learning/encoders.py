@@ -124,6 +124,10 @@ class ObservationEncoder(nn.Module):
             {name: CameraEncoder(config.cnn_channels, config.cnn_keypoints) for name in config.cameras}
             if config.uses_images else {}
         )
+        if config.masked_proprio:  # not persistent: the checkpoint's tensors stay as they were; the config rebuilds it
+            keep = torch.ones(config.proprio_dim)
+            keep[list(config.masked_proprio)] = 0.0
+            self.register_buffer("proprio_keep", keep, persistent=False)
         in_dim = config.proprio_dim
         if config.uses_object_state:
             in_dim += config.objects_dim
@@ -141,7 +145,7 @@ class ObservationEncoder(nn.Module):
                 derived: torch.Tensor | None = None) -> torch.Tensor:
         """``text`` is (distinct embeddings ``[U, text_dim]``, index ``[B]`` of each window's row); ``derived``
         the ``config.derived_state_dim`` features of :func:`derived_state_features`."""
-        parts = [proprio]
+        parts = [proprio * self.proprio_keep if self.config.masked_proprio else proprio]
         if self.config.uses_object_state:
             parts.append(objects)
         if self.config.derived_state_dim:

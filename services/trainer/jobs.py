@@ -17,6 +17,13 @@ from typing import Any
 from services.trainer.data import DataPart, policy_windows, value_training_windows
 
 KINDS = ("policy", "skill", "value")
+# Proprio inputs a fresh skill reads as zero unless the job's model says otherwise (ModelConfig.masked_proprio).
+# The commanded width: from the task policy's failure states (fingers half closed beside a cube) a skill that
+# sees the width keeps closing. Measured on Stack-3 (stack3-8k-default's initial policy and value model, 40
+# round-0 shooting rollouts, two training seeds): repairs accepted 0.27 / 0.27 of skill trials with the width,
+# 0.44 / 0.41 without; from perturbed starts held 1.00 / 0.82 / 0.80 / 0.82 -> 0.97 / 0.85 / 0.93 / 1.00.
+# Drawer: within seed noise (completed rollouts 18 / 26 of 40 with the width, 18 / 22 without).
+SKILL_MASKED_PROPRIO = ("width",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,7 +93,26 @@ def _fresh_config(job: TrainJob, reader: Any) -> Any:
     if relative and job.model.get("obs_mode", "state") != "rgb":
         dims["relative_positions"] = relative_position_indices(
             features["observation.environment_state"].get("names") or ())
+    proprio_names = features["observation.state"].get("names") or ()
+    if "masked_proprio" in overrides:
+        overrides["masked_proprio"] = proprio_indices(overrides["masked_proprio"], proprio_names)
+    elif job.kind == "skill":  # the default, where the data names the features it masks
+        overrides["masked_proprio"] = proprio_indices(
+            [name for name in SKILL_MASKED_PROPRIO if name in proprio_names], proprio_names)
     return config_cls(**{**dims, **overrides})
+
+
+def proprio_indices(entries: Any, names: Any) -> tuple[int, ...]:
+    """Proprio feature names (or indices, kept as they are) -> indices into the dataset's proprio layout."""
+    entries = (entries,) if isinstance(entries, str | int) else tuple(entries)
+    out = []
+    for entry in entries:
+        if isinstance(entry, str):
+            if entry not in names:
+                raise ValueError(f"masked_proprio: no proprio feature {entry!r} in this dataset (it has {list(names)})")
+            entry = list(names).index(entry)
+        out.append(int(entry))
+    return tuple(out)
 
 
 def _uses_images(job: TrainJob) -> bool:

@@ -61,3 +61,13 @@ def test_skill_layout_and_hold_steps_are_settings():
     assert ImproveConfig(task="drawer").per_skill, "one model per skill is the default"
     with pytest.raises(ValueError, match="skill_hold_steps"):
         ImproveConfig(task="drawer", skill_hold_steps=-1)
+
+
+def test_the_skills_masked_proprio_is_a_list_of_known_names():
+    from services.improve.config import ImproveConfig
+
+    assert ImproveConfig(task="drawer").skill_masked_proprio == ("width",)
+    assert _parse(["--task", "drawer", "--skill-masked-proprio", ""])[0].skill_masked_proprio == ()
+    assert _parse(["--skill-masked-proprio", "width,ee_z"])[0].recorded()["skill_masked_proprio"] == ["width", "ee_z"]
+    with pytest.raises(ValueError, match="unknown proprio features \\['grip'\\]"):
+        ImproveConfig(task="drawer", skill_masked_proprio=("grip",))

@@ -178,3 +178,20 @@ def test_end_of_episode_windows_are_drawn_more_often_for_skills_only(tmp_path, m
     train(windows, quick_train_config(steps=2, end_weight=8.0), tmp_path / "p", model_config=small_config())
     np.testing.assert_array_equal(drawn[0], [8.0] * 4 + [1.0] * 12)  # the skill holds what it finished
     np.testing.assert_array_equal(drawn[1], np.ones(16))  # a task policy masks padding: uniform
+
+
+def test_masked_proprio_inputs_do_not_reach_the_encoder():
+    from services.learning.encoders import ObservationEncoder
+
+    torch.manual_seed(0)
+    encoder = ObservationEncoder(ModelConfig(objects_dim=3, text_encoder="hashed", masked_proprio=(6,)))
+    text = (torch.zeros(1, 384), torch.zeros(2, dtype=torch.long))
+    proprio, objects = torch.zeros(2, 9), torch.zeros(2, 3)
+    proprio[1, 6] = 3.0  # only the masked width differs
+    out = encoder(proprio, objects, {}, text)
+    torch.testing.assert_close(out[0], out[1])
+    proprio[1, 5] = 3.0  # an input that is read
+    assert not torch.allclose(*encoder(proprio, objects, {}, text))
+    assert "proprio_keep" not in encoder.state_dict(), "a checkpoint's tensors do not depend on the mask"
+    with pytest.raises(ValueError, match="masked_proprio"):
+        ModelConfig(masked_proprio=(9,))

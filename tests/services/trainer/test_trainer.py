@@ -45,6 +45,26 @@ def test_fresh_policy_then_fine_tune_from_parent(datasets, tmp_path):
     assert meta["dataset"]["ids"] == [datasets["d0"], datasets["r0"]] and meta["dataset"]["hash"]
 
 
+def test_fresh_skills_ignore_the_gripper_width_unless_told(datasets, tmp_path):
+    from services.trainer.jobs import proprio_indices
+
+    skills = {"pick": "pick up the red cube"}
+    assert proprio_indices(("width", 2), ("ee_x", "ee_y", "ee_z", "ee_rx", "ee_ry", "ee_rz", "width")) == (6, 2)
+    with pytest.raises(ValueError, match="no proprio feature 'grip'"):
+        proprio_indices(("grip",), ("ee_x", "width"))
+    quick = {**QUICK, "steps": 2}
+    skill = run(TrainJob(kind="skill", data=(DataPart(datasets["d0"]),), out=str(tmp_path), train=quick,
+                         model={"text_encoder": "hashed"}, skills=skills))
+    assert skill.model.config.masked_proprio == (6,)
+    seen = run(TrainJob(kind="skill", data=(DataPart(datasets["d0"]),), out=str(tmp_path), train=quick,
+                        model={"text_encoder": "hashed", "masked_proprio": []}, skills=skills))
+    assert seen.model.config.masked_proprio == ()
+    policy = run(TrainJob(kind="policy", data=(DataPart(datasets["d0"]),), out=str(tmp_path), train=quick,
+                          model={"text_encoder": "hashed"}))
+    assert policy.model.config.masked_proprio == ()
+    assert load_checkpoint(skill.checkpoint_path, kind="skill").config.masked_proprio == (6,)
+
+
 def test_value_model_trains_on_labelled_failures(datasets, tmp_path):
     windows, _ = value_training_windows([DataPart(datasets["r0"])], horizon=16, images=False)
     targets = windows.arrays[VALUE_TARGET]
