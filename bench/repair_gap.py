@@ -7,8 +7,10 @@ The shooting loop runs in this process (sim-truth judge, the run's policy, skill
 model, the shooter's parameters). At every skill trial the sim is snapshotted and the stage's scripted
 expert is given the same state and the same M actions; then the snapshot is restored and the trial goes
 on as it would. Per skill, the table shows how often the learned skill repaired its stage (the judge
-accepted), how often the expert did from the very same states, and how many actions the skill ran before
-the judge was asked (M = 100 when the value model never gave c consecutive non-negative checks).
+accepted), how often its stage held at any moment of the trial (a repair undone before the judge looked
+shows as reached but not accepted), how often the expert repaired it from the very same states, and how many
+actions the skill ran before the judge was asked (M = 100 when the value model never gave c consecutive
+non-negative checks).
 
 A large gap says the skills, not the loop or the judge, limit what the loop can retain: the states the
 policy fails in are outside what the skills learned from their perturbed starts.
@@ -59,16 +61,28 @@ def main(argv: list[str] | None = None) -> int:
     task = _task_from_data(phases["demos"]["path"])
     env = Env(task, cameras=())
     params = ShootingParams(consecutive_ok=env.task.shooter_consecutive_ok, audit=True)
-    trials: dict[str, list[tuple[bool, bool, int]]] = defaultdict(list)
-    pending: dict[str, object] = {}
+    trials: dict[str, list[tuple[bool, bool, bool, int]]] = defaultdict(list)
+    pending: dict[str, object] = {"stage": None}
+    step_env = env.step
+
+    def step_and_watch(action):
+        out = step_env(action)
+        if pending["stage"] is not None and env.monitor.predicates[pending["stage"]]:
+            pending["reached"] = True
+        return out
+
+    env.step = step_and_watch
 
     def on_event(kind: str, _episode: int, step: int, data: dict) -> None:
         if kind == "skill_start":
             snapshot = env.snapshot()
             pending.update(expert=expert_repairs(env, data["stage"], params.max_skill_actions), step=step)
             env.restore(snapshot)
+            pending.update(stage=data["stage"], reached=False)  # watched from here: the skill's own steps
         elif kind == "verify":
-            trials[data["skill"]].append((bool(data["accepted"]), bool(pending["expert"]), step - int(pending["step"])))
+            trials[data["skill"]].append((bool(data["accepted"]), bool(pending["reached"]), bool(pending["expert"]),
+                                          step - int(pending["step"])))
+            pending["stage"] = None
 
     loop = local_loop(env, phases, params, on_event, policy_path=args.policy, skills_path=args.skills)
     statuses: dict[str, int] = defaultdict(int)
@@ -78,11 +92,13 @@ def main(argv: list[str] | None = None) -> int:
     env.close()
     print(f"\n## Skill repairs from the policy's own states vs the expert from the same states ({task}, "
           f"{args.rollouts} shooting rollouts: " + ", ".join(f"{n} {s}" for s, n in sorted(statuses.items())) + ")\n")
-    print("| skill | trials | skill repaired | expert repaired (same states) | actions before verify (median) |")
-    print("|---|---:|---:|---:|---:|")
+    print("| skill | trials | skill repaired | stage reached in the trial | expert repaired (same states) | "
+          "actions before verify (median) |")
+    print("|---|---:|---:|---:|---:|---:|")
     for skill, rows in trials.items():
-        ok, expert, actions = (np.array(column) for column in zip(*rows, strict=True))
-        print(f"| {skill} | {len(rows)} | {ok.mean():.2f} | {expert.mean():.2f} | {int(np.median(actions))} |")
+        ok, reached, expert, actions = (np.array(column) for column in zip(*rows, strict=True))
+        print(f"| {skill} | {len(rows)} | {ok.mean():.2f} | {reached.mean():.2f} | {expert.mean():.2f} | "
+              f"{int(np.median(actions))} |")
     return 0
 
 
