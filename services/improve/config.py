@@ -61,6 +61,8 @@ class ImproveConfig:
     # (services.trainer.jobs.SKILL_MASKED_PROPRIO).
     skill_masked_proprio: tuple[str, ...] = option(("width",), "proprio features the skills read as zero "
                                                                "(names of sim.spec.PROPRIO_NAMES; empty: none)")
+    policy_masked_proprio: tuple[str, ...] = option((), "proprio features the task policy reads as zero "
+                                                        "(names of sim.spec.PROPRIO_NAMES; empty: none)")
     value_steps: int = option(2000, "training steps of the value model")
     finetune_steps: int = option(1500, "steps of each round's fine-tune from the previous checkpoint")
     # Below a fresh model's: a fine-tune adjusts the policy, it does not relearn it.
@@ -97,15 +99,18 @@ class ImproveConfig:
             raise ValueError("demos, eval_episodes and policy_steps must be >= 0 (0 = the task's default)")
         from sim.spec import PROPRIO_NAMES
 
-        unknown = sorted(set(self.skill_masked_proprio) - set(PROPRIO_NAMES))
-        if unknown:
-            raise ValueError(f"skill_masked_proprio: unknown proprio features {unknown}; known: {list(PROPRIO_NAMES)}")
+        for name in ("skill_masked_proprio", "policy_masked_proprio"):
+            unknown = sorted(set(getattr(self, name)) - set(PROPRIO_NAMES))
+            if unknown:
+                raise ValueError(f"{name}: unknown proprio features {unknown}; known: {list(PROPRIO_NAMES)}")
         if self.obs_mode not in ("state", "rgb", "rgb+state"):
             raise ValueError(f"obs_mode {self.obs_mode!r} must be state, rgb or rgb+state")
 
     def policy_model(self) -> dict[str, Any]:
         """Model-config fields of the task policy's training job (the trainer adds the data's dimensions)."""
-        model = {"obs_mode": self.obs_mode}
+        model: dict[str, Any] = {"obs_mode": self.obs_mode}
+        if self.policy_masked_proprio:
+            model["masked_proprio"] = list(self.policy_masked_proprio)
         return {**model, "relative_actions": True, "yaw_features": True} if self.policy_relative else model
 
     @property

@@ -35,7 +35,8 @@ LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts 
 # Settings a resumed run may change: they do not alter what the finished phases produced.
 RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads"})
 # A run recorded before a setting existed ran with this value of it (what the code did then).
-SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": []}
+SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
+                                                   "policy_masked_proprio": []}
 
 
 class SettingsMismatch(ValueError):

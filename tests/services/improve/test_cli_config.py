@@ -71,3 +71,14 @@ def test_the_skills_masked_proprio_is_a_list_of_known_names():
     assert _parse(["--skill-masked-proprio", "width,ee_z"])[0].recorded()["skill_masked_proprio"] == ["width", "ee_z"]
     with pytest.raises(ValueError, match="unknown proprio features \\['grip'\\]"):
         ImproveConfig(task="drawer", skill_masked_proprio=("grip",))
+
+
+def test_the_task_policy_reads_every_proprio_feature_unless_told():
+    from services.improve.config import ImproveConfig
+
+    assert "masked_proprio" not in ImproveConfig(task="drawer").policy_model()
+    masked = _parse(["--task", "drawer", "--policy-masked-proprio", "width"])[0]
+    assert masked.policy_model()["masked_proprio"] == ["width"]
+    assert masked.recorded()["policy_masked_proprio"] == ["width"]
+    with pytest.raises(ValueError, match="policy_masked_proprio: unknown proprio features \\['grip'\\]"):
+        ImproveConfig(task="drawer", policy_masked_proprio=("grip",))
