@@ -18,10 +18,10 @@ from __future__ import annotations
 import itertools
 import logging
 import os
+import queue
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any, Generic, TypeVar
@@ -39,14 +39,7 @@ R = TypeVar("R", bound=Message)
 REQUEST_SUFFIX = "_req"
 REPLY_SUFFIX = "_rep"
 CLIENT_ID_BYTES = 16
-LIVENESS_POLL_S = 0.05  # while waiting for a stream reply, how often to check the server is still there
-RECENT_CALLS = 8  # a caller's doze is planned from its fastest of this many recent replies
-DOZE_MARGIN_S = 0.00025  # it wakes this long before that reply would be due (a sleep overshoots ~0.1 ms)
-MIN_DOZE_S = 0.0002  # a shorter doze is not worth a sleep: spin from the start
-DOZE_STEP_S = 0.01  # the longest single sleep of a doze (a train request dozes for minutes)
-SPIN_S = 0.002  # a caller that does not doze (fast round trips) polls yielding the CPU this long
-DOZED_SPIN_S = 0.0005  # after a doze it yields this long; then both sleep POLL_S between polls
-POLL_S = 0.0002
+LIVENESS_POLL_S = 0.05  # while waiting for a reply, how often to check the deadline and the server
 MAX_REPLY_PUBLISHERS = 256  # per served key: one per client that used the stream transport
 
 
@@ -117,38 +110,36 @@ def serve_rpc(session: zenoh.Session, key: str, handler: Callable[[Any], Message
             session.declare_subscriber(request_key(key), dispatch(on_request))]
 
 
-class _ReplyWait:
-    """How a caller polls its reply channel without burning the core its server needs.
+class _Inbox:
+    """Where a caller's replies land: Zenoh's receive thread puts them in a queue the caller blocks on.
 
-    It dozes (sleeps, in steps of at most ``DOZE_STEP_S``) until shortly before its fastest recent reply
-    was due, then yields the CPU in a tight poll for ``DOZED_SPIN_S``, then sleeps ``POLL_S`` between
-    polls; a caller of round trips too short to doze on spins for ``SPIN_S`` first, as before.
-    A model server and its caller share this machine's 2 cores, and a core busy in a spin loop slows a
-    torch forward on the other one by 40 % or more here, so a caller that spins through a 1.5 ms policy
-    call slows the very reply it waits for. Dozing through the part of the call it knows from experience
-    frees that core and still wakes in time for a reply as fast as the fastest recent one. Through the
-    policy server (``state`` policy, interleaved blocks) p50 was 1.95-2.19 ms against 2.00-2.58 ms with
-    the 2 ms spin this replaced, and the caller's CPU per call 0.47-0.55 ms against 0.90-1.30 ms. Both
-    clients wait in this Python loop rather than in Zenoh, so a signal handler runs between polls.
+    The reply callback runs on Zenoh's own receive thread (``indirect=False``: no hand-off to a
+    Python thread of zenoh-python's) and only enqueues, so the caller wakes the moment its reply
+    arrives, spends no CPU while it waits, and still wakes every ``LIVENESS_POLL_S`` to check its
+    deadline and its server (a signal handler runs then too). It replaced a pause that spun 2 ms, or
+    dozed until just before the fastest recent reply, then slept 0.2 ms between polls. On a 2-core VM
+    where waking the other vCPU took ~0.1 ms (a pipe ping-pong: 7 us on one CPU, 86-195 us across),
+    the old and new code alternated three times: ``bench/bus.py``'s stream call p50 0.45-2.47 ms ->
+    0.68-0.73, p99 8.8-15 -> 2.9-4.2 (websocket 0.42-0.50 / 1.3-2.7); a sim's lock-step step over
+    the query transport p50 7.3-9.1 -> 4.3-5.1 ms (2.5 ms of it in the sim's handler).
     """
 
+    FINAL = object()  # a finalised query: no more replies will come
+
     def __init__(self) -> None:
-        self._recent: deque[float] = deque(maxlen=RECENT_CALLS)
-        self._doze_s, self._spin_until_s = 0.0, SPIN_S
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
 
-    def pause(self, elapsed: float) -> None:
-        if elapsed < self._doze_s:  # in steps, so the caller's liveness and deadline checks keep running
-            time.sleep(min(self._doze_s - elapsed, DOZE_STEP_S))
-        elif elapsed < self._spin_until_s:
-            os.sched_yield()
-        else:
-            time.sleep(POLL_S)
+    def handler(self, final: bool = False) -> zenoh.handlers.Callback:
+        """A Zenoh handler that delivers here (``final``: also say when the query is finalised)."""
+        drop = (lambda: self._queue.put(self.FINAL)) if final else None
+        return zenoh.handlers.Callback(self._queue.put, drop, indirect=False)
 
-    def replied(self, elapsed: float) -> None:
-        self._recent.append(elapsed)
-        doze = min(self._recent) - DOZE_MARGIN_S
-        self._doze_s = doze if doze >= MIN_DOZE_S else 0.0
-        self._spin_until_s = self._doze_s + DOZED_SPIN_S if self._doze_s else SPIN_S
+    def get(self, until: float) -> Any:
+        """The next delivery, or None once ``LIVENESS_POLL_S`` (or the time left to ``until``) passes."""
+        try:
+            return self._queue.get(timeout=max(0.0, min(LIVENESS_POLL_S, until - time.monotonic())))
+        except queue.Empty:
+            return None
 
 
 class Client(ABC, Generic[R]):
@@ -192,21 +183,19 @@ class QueryClient(Client[R]):
             key, target=zenoh.QueryTarget.BEST_MATCHING, timeout=timeout,
             consolidation=zenoh.ConsolidationMode.NONE,
         )
-        self._wait = _ReplyWait()
 
     def call(self, request: Message) -> R:
         payload = encode(request)
+        inbox = _Inbox()
         started = time.monotonic()
-        replies = self._querier.get(payload=payload)
-        while True:
-            try:
-                reply = replies.try_recv()
-            except zenoh.ZError:  # the query is finalised (Zenoh's own timeout bounds it) with no reply
-                break
+        # Zenoh finalises every query by its own timeout; the margin only guards against a lost finalisation.
+        until = started + self.timeout + LIVENESS_POLL_S
+        self._querier.get(payload=payload, handler=inbox.handler(final=True))
+        while (reply := inbox.get(until)) is not _Inbox.FINAL:
             if reply is None:
-                self._wait.pause(time.monotonic() - started)
+                if time.monotonic() >= until:
+                    break
                 continue
-            self._wait.replied(time.monotonic() - started)
             if reply.ok is not None:
                 return _raise_if_error(decode(reply.ok.payload.to_bytes(), self.reply_type), self.service)
             return _raise_if_error(self._error_of(reply.err.payload.to_bytes(), started), self.service)
@@ -236,11 +225,9 @@ class QueryClient(Client[R]):
 class StreamClient(Client[R]):
     """Request/reply over pub/sub with correlation ids and express delivery (lowest latency).
 
-    Replies land in a Zenoh FIFO channel (no Python callback on Zenoh's receive thread) that the
-    caller polls (:class:`_ReplyWait`).
-    Measured on this 2-core machine: p50 0.42-0.59 ms vs 0.70-0.85 ms with a callback + queue.
-    No better in interleaved A/B runs (same p50 within noise, 0.37-0.47 ms): a blocking ``recv``
-    on the channel, server callbacks on Zenoh's receive thread (``indirect=False``), QoS off,
+    Replies land in the caller's :class:`_Inbox` (a direct callback on Zenoh's receive thread).
+    No better in interleaved A/B runs on the machine of an earlier stop (same p50 within noise,
+    0.37-0.47 ms): server callbacks on Zenoh's receive thread (``indirect=False``), QoS off,
     batching off, shared memory off. Of a 0.33-0.38 ms call on a quiet machine, the codec and handler
     are ~0.07 ms in-process (bench/bus.py's codec table; more with cold caches on a loaded machine) and
     the rest is the two Zenoh transits and the thread wake-ups on both sides.
@@ -254,8 +241,8 @@ class StreamClient(Client[R]):
         self._client_id = os.urandom(CLIENT_ID_BYTES)
         self._counter = itertools.count()
         self._lock = threading.Lock()
-        self._wait = _ReplyWait()
-        self._replies = session.declare_subscriber(reply_key(key, self._client_id))
+        self._inbox = _Inbox()
+        self._replies = session.declare_subscriber(reply_key(key, self._client_id), self._inbox.handler())
         self._publisher = session.declare_publisher(
             request_key(key), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
 
@@ -268,10 +255,9 @@ class StreamClient(Client[R]):
             deadline, next_check = started + self.timeout, started + LIVENESS_POLL_S
             self._publisher.put(encode(request), attachment=self._client_id + correlation)
             while True:
-                reply = self._replies.try_recv()
+                reply = self._inbox.get(min(deadline, next_check))
                 if reply is not None:
                     if reply.attachment is not None and reply.attachment.to_bytes() == correlation:
-                        self._wait.replied(time.monotonic() - started)
                         return _raise_if_error(decode(reply.payload.to_bytes(), self.reply_type), self.service)
                     continue  # the late reply of an earlier call that timed out
                 now = time.monotonic()
@@ -282,7 +268,6 @@ class StreamClient(Client[R]):
                     next_check = now + LIVENESS_POLL_S
                 if now >= deadline:
                     raise RequestTimeout(self.key, self.service, self.timeout)
-                self._wait.pause(now - started)
 
     @property
     def available(self) -> bool:

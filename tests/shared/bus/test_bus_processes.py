@@ -89,6 +89,16 @@ def test_slow_server_times_out_with_a_clear_error(bus, transport):
     assert time.monotonic() - started < 1.5
 
 
+@TRANSPORTS
+def test_the_late_reply_of_a_timed_out_call_is_not_taken_for_the_next_ones(bus, transport):
+    client = policy_client(bus, timeout=0.3, transport=transport)
+    late, fresh = (np.full((16, 7), v, np.float32) for v in (1.0, 2.0))
+    with pytest.raises(RequestTimeout):
+        client.call(request("sleep:0.6", noise=late))
+    time.sleep(0.5)  # the late reply has arrived by now
+    np.testing.assert_array_equal(client.call(request(noise=fresh)).actions, fresh)
+
+
 def test_ctrl_c_interrupts_a_long_query_at_once(bus):
     """A long call (a training phase) from the main thread: SIGINT is not held up until the reply."""
     client = policy_client(bus, timeout=60.0)
