@@ -22,6 +22,7 @@ import queue
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any, Generic, TypeVar
@@ -40,6 +41,9 @@ REQUEST_SUFFIX = "_req"
 REPLY_SUFFIX = "_rep"
 CLIENT_ID_BYTES = 16
 LIVENESS_POLL_S = 0.05  # while waiting for a reply, how often to check the deadline and the server
+RECENT_CALLS = 8  # a caller spins first while the fastest of this many recent replies came back fast:
+FAST_REPLY_S = 0.00045  # faster than this (a model call takes milliseconds: it blocks at once)
+SPIN_S = 0.002  # and for this long at most
 MAX_REPLY_PUBLISHERS = 256  # per served key: one per client that used the stream transport
 
 
@@ -111,17 +115,21 @@ def serve_rpc(session: zenoh.Session, key: str, handler: Callable[[Any], Message
 
 
 class _Inbox:
-    """Where a caller's replies land: Zenoh's receive thread puts them in a queue the caller blocks on.
+    """Where a caller's replies land: Zenoh's receive thread puts them in a queue the caller waits on.
 
     The reply callback runs on Zenoh's own receive thread (``indirect=False``: no hand-off to a
-    Python thread of zenoh-python's) and only enqueues, so the caller wakes the moment its reply
-    arrives, spends no CPU while it waits, and still wakes every ``LIVENESS_POLL_S`` to check its
-    deadline and its server (a signal handler runs then too). It replaced a pause that spun 2 ms, or
-    dozed until just before the fastest recent reply, then slept 0.2 ms between polls. On a 2-core VM
-    where waking the other vCPU took ~0.1 ms (a pipe ping-pong: 7 us on one CPU, 86-195 us across),
-    the old and new code alternated three times: ``bench/bus.py``'s stream call p50 0.45-2.47 ms ->
-    0.68-0.73, p99 8.8-15 -> 2.9-4.2 (websocket 0.42-0.50 / 1.3-2.7); a sim's lock-step step over
-    the query transport p50 7.3-9.1 -> 4.3-5.1 ms (2.5 ms of it in the sim's handler).
+    Python thread of zenoh-python's) and only enqueues. A caller whose server answers fast polls the
+    queue yielding the CPU for up to ``SPIN_S`` first (a spinning CPU takes its reply without a wake-up);
+    then, and from the start for a slow server (a model call), it blocks on the queue: it wakes the
+    moment the reply arrives and burns no CPU the server may need, and it still wakes every
+    ``LIVENESS_POLL_S`` to check its deadline and its server (a signal handler runs then too).
+
+    It replaced sleep-polling (0.2 ms sleeps after the spin, and sleeping through the known part of a
+    slow call). On a 2-core VM where waking the other vCPU took ~0.1 ms (a pipe ping-pong: 7 us on one
+    CPU, 86-195 us across), the old code and blocking alone alternated three times: ``bench/bus.py``'s
+    stream call p50 0.45-2.47 -> 0.68-0.73 ms, p99 8.8-15 -> 2.9-4.2; a sim's lock-step step p50
+    7.3-9.1 -> 4.3-5.1 ms. Once the host was quiet (46-57 us across), blocking alone lost to the spin on
+    fast calls (0.33 against 0.22 ms), hence the spin first.
     """
 
     FINAL = object()  # a finalised query: no more replies will come
@@ -134,12 +142,31 @@ class _Inbox:
         drop = (lambda: self._queue.put(self.FINAL)) if final else None
         return zenoh.handlers.Callback(self._queue.put, drop, indirect=False)
 
-    def get(self, until: float) -> Any:
+    def get(self, until: float, spin_until: float = 0.0) -> Any:
         """The next delivery, or None once ``LIVENESS_POLL_S`` (or the time left to ``until``) passes."""
+        while time.monotonic() < spin_until:
+            try:
+                return self._queue.get_nowait()
+            except queue.Empty:
+                os.sched_yield()
         try:
             return self._queue.get(timeout=max(0.0, min(LIVENESS_POLL_S, until - time.monotonic())))
         except queue.Empty:
             return None
+
+
+class _SpinPlan:
+    """Whether a caller spins before it blocks: only while its recent replies came back fast."""
+
+    def __init__(self) -> None:
+        self._recent: deque[float] = deque(maxlen=RECENT_CALLS)
+
+    def spin_until(self, started: float) -> float:
+        fast = not self._recent or min(self._recent) < FAST_REPLY_S
+        return started + SPIN_S if fast else 0.0
+
+    def replied(self, elapsed: float) -> None:
+        self._recent.append(elapsed)
 
 
 class Client(ABC, Generic[R]):
@@ -183,19 +210,22 @@ class QueryClient(Client[R]):
             key, target=zenoh.QueryTarget.BEST_MATCHING, timeout=timeout,
             consolidation=zenoh.ConsolidationMode.NONE,
         )
+        self._plan = _SpinPlan()
 
     def call(self, request: Message) -> R:
         payload = encode(request)
         inbox = _Inbox()
         started = time.monotonic()
+        spin_until = self._plan.spin_until(started)
         # Zenoh finalises every query by its own timeout; the margin only guards against a lost finalisation.
         until = started + self.timeout + LIVENESS_POLL_S
         self._querier.get(payload=payload, handler=inbox.handler(final=True))
-        while (reply := inbox.get(until)) is not _Inbox.FINAL:
+        while (reply := inbox.get(until, spin_until)) is not _Inbox.FINAL:
             if reply is None:
                 if time.monotonic() >= until:
                     break
                 continue
+            self._plan.replied(time.monotonic() - started)
             if reply.ok is not None:
                 return _raise_if_error(decode(reply.ok.payload.to_bytes(), self.reply_type), self.service)
             return _raise_if_error(self._error_of(reply.err.payload.to_bytes(), started), self.service)
@@ -241,7 +271,7 @@ class StreamClient(Client[R]):
         self._client_id = os.urandom(CLIENT_ID_BYTES)
         self._counter = itertools.count()
         self._lock = threading.Lock()
-        self._inbox = _Inbox()
+        self._inbox, self._plan = _Inbox(), _SpinPlan()
         self._replies = session.declare_subscriber(reply_key(key, self._client_id), self._inbox.handler())
         self._publisher = session.declare_publisher(
             request_key(key), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -254,10 +284,12 @@ class StreamClient(Client[R]):
             started = time.monotonic()
             deadline, next_check = started + self.timeout, started + LIVENESS_POLL_S
             self._publisher.put(encode(request), attachment=self._client_id + correlation)
+            spin_until = self._plan.spin_until(started)
             while True:
-                reply = self._inbox.get(min(deadline, next_check))
+                reply = self._inbox.get(min(deadline, next_check), spin_until)
                 if reply is not None:
                     if reply.attachment is not None and reply.attachment.to_bytes() == correlation:
+                        self._plan.replied(time.monotonic() - started)
                         return _raise_if_error(decode(reply.payload.to_bytes(), self.reply_type), self.service)
                     continue  # the late reply of an earlier call that timed out
                 now = time.monotonic()
