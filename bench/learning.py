@@ -143,10 +143,15 @@ def bus_latency_rows(args: argparse.Namespace) -> list[Row]:
         config = TrainConfig(steps=20, batch_size=64, progress=False, num_threads=args.threads, warmup_steps=0)
         path = train(windows, config, out, model_config=model_config("state")).checkpoint_path
         rows = bus_latency(str(path), args.latency_calls, lambda: observation(windows, 0, "state"))
-    base = rows[0][2]
+    base, served = rows[0][2], rows[2][2]
+
     # The target for the one-client row: the bus adds no more than bench/bus.py's round trip.
-    return [Row(f"policy chunk p50 / p99 ms, {name}", "state", batch, p50, "ms",
-                f"p99 {p99:.2f}" + (f", bus adds {p50 - base:.2f} ms" if name == "bus (1 client)" else ""),
+    def note(name: str, p50: float, p99: float) -> str:
+        if name != "bus (1 client)":
+            return f"p99 {p99:.2f}"
+        return f"p99 {p99:.2f}, bus adds {p50 - served:.2f} ms to the server's model time ({p50 - base:.2f} to in-process)"
+
+    return [Row(f"policy chunk p50 / p99 ms, {name}", "state", batch, p50, "ms", note(name, p50, p99),
                 f"{p50 / base:.2f} x in-process") for name, batch, p50, p99 in rows]
 
 

@@ -28,6 +28,7 @@ from services.sim.robot import SimRobot
 from services.trainer.data import DataPart
 from services.trainer.jobs import TrainJob, run
 from shared.bus import Bus, BusConfig
+from shared.messages import Command, Reply
 from shared.ports import free_port
 from sim import demos
 from sim.env import Env
@@ -44,17 +45,29 @@ def _train(kind: str, parts, out: Path, steps: int, **job) -> str:
         "steps": steps, "batch_size": 256, "num_threads": 2, "progress": False}, **job)).checkpoint_path)
 
 
+COOL_GAP_S = 0.002  # idle time before each call of the "cooled" in-process row
+
+
 def bus_latency(checkpoint: str, calls: int, make_obs, block: int = 100) -> list[tuple[str, int, float, float]]:
     """(transport, batch, p50 ms, p99 ms) in-process and through a policy server process: one client in
     blocks of ``block`` calls interleaved with in-process blocks (machine noise hits both alike; a block
     long enough that the first calls after a switch, on cold caches, do not set the median), then 8
-    concurrent clients."""
+    concurrent clients.
+
+    Two more rows split the bus call: the server's own time in its model (batch wait + forward, from
+    its ``info``), and in-process calls made ``COOL_GAP_S`` apart. On this shared VM a forward pass
+    that follows an idle gap runs up to ~2x slower than back-to-back ones, whether the gap is slept or
+    busy-waited (other tenants evict the weights from the caches meanwhile), and a server's forward
+    always follows one; so "bus adds" is the caller's latency minus the server's model time, not
+    minus the back-to-back in-process figure."""
     policy = load_checkpoint(checkpoint, kind="policy")
     obs = make_obs()
 
-    def timed(sample, n: int) -> list[float]:
+    def timed(sample, n: int, gap_s: float = 0.0) -> list[float]:
         out = []
         for _ in range(n):
+            if gap_s:
+                time.sleep(gap_s)
             started = time.perf_counter()
             sample(obs)
             out.append(time.perf_counter() - started)
@@ -72,11 +85,19 @@ def bus_latency(checkpoint: str, calls: int, make_obs, block: int = 100) -> list
             for c in clients:
                 timed(c.sample, 20)
             timed(policy.sample, 20)
-            local, remote = [], []
+            local, cooled, remote = [], [], []
             for _ in range(max(1, calls // block)):
                 local += timed(policy.sample, block)
+                cooled += timed(policy.sample, block // 2, gap_s=COOL_GAP_S)
                 remote += timed(clients[0].sample, block)
-            rows = [("in-process", 1, *_ms(local)), ("bus (1 client)", 1, *_ms(remote))]
+            info = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(
+                Command(name="info")).data
+            served = info["model_latency"]
+            rows = [("in-process", 1, *_ms(local)), (f"in-process, {COOL_GAP_S * 1e3:g} ms idle before each", 1,
+                                                       *_ms(cooled)),
+                    (f"server's model time (its last {served['requests']} requests)", 1, served["p50_ms"],
+                     served["p99_ms"]),
+                    ("bus (1 client)", 1, *_ms(remote))]
             samples: list[float] = []
             per_client = calls // len(clients) + 1
 

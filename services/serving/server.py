@@ -11,8 +11,12 @@ from __future__ import annotations
 import dataclasses
 import logging
 import threading
+import time
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
+
+import numpy as np
 
 from services.serving.batcher import Batcher
 from shared.messages import CheckpointAnnouncement
@@ -76,6 +80,24 @@ class ModelSlot:
         return checkpoint_id
 
 
+class RecentLatencies:
+    """How long the last ``size`` requests spent in the model (waiting for their batch, then its
+    forward pass): what a caller's latency is made of besides the bus, so the two can be told apart."""
+
+    def __init__(self, size: int = 512):
+        self._ms: deque[float] = deque(maxlen=size)  # append and copy are atomic: no lock
+
+    def add(self, seconds: float) -> None:
+        self._ms.append(seconds * 1e3)
+
+    def summary(self) -> dict[str, Any]:
+        recent = np.array(list(self._ms))
+        if recent.size == 0:
+            return {"requests": 0}
+        p50, p99 = np.percentile(recent, [50, 99])
+        return {"requests": int(recent.size), "p50_ms": round(float(p50), 4), "p99_ms": round(float(p99), 4)}
+
+
 class ModelService(Service):
     """Base of the model servers. Subclasses set ``kind``, ``default_model()`` and ``serve_keys()``."""
 
@@ -99,6 +121,7 @@ class ModelService(Service):
         if self.config.checkpoint:
             self.slot.load(self.config.checkpoint)
         self.batcher = Batcher(self.run_batch, self.config.max_batch, name=f"{self.kind}-batcher")
+        self.model_latency = RecentLatencies()
         # handlers wait for their batch: they must not sit on Zenoh's receive thread
         self.handlers = ThreadPoolExecutor(max_workers=max(4, 2 * self.config.max_batch),
                                            thread_name_prefix=f"{self.kind}-request")
@@ -120,11 +143,15 @@ class ModelService(Service):
             log.exception("reload from %s failed; still serving %s", path, self.slot.checkpoint_id)
 
     def submit(self, item: Any) -> Any:
-        return self.batcher.submit(item, timeout=self.config.request_timeout_s)
+        started = time.perf_counter()
+        result = self.batcher.submit(item, timeout=self.config.request_timeout_s)
+        self.model_latency.add(time.perf_counter() - started)
+        return result
 
     def describe(self) -> dict[str, Any]:
         info: dict[str, Any] = {"kind": self.kind, "checkpoint": self.slot.checkpoint_id,
-                                "reloads": self.slot.reloads, "mean_batch": round(self.batcher.mean_batch, 2)}
+                                "reloads": self.slot.reloads, "mean_batch": round(self.batcher.mean_batch, 2),
+                "model_latency": self.model_latency.summary()}
         if self.slot.checkpoint_id is not None:
             model, _ = self.slot.get()
             info["spec"] = model.spec.to_dict()

@@ -28,6 +28,10 @@ def test_policy_server_matches_the_local_model_and_names_its_checkpoint(processe
     np.testing.assert_allclose(remote_chunk, local.sample(obs, noise), atol=1e-5)
     assert client.last_checkpoint == local.checkpoint_id
     assert remote_chunk.shape == (HORIZON, 7)
+    client.sample(obs)
+    info = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(Command(name="info")).data
+    served = info["model_latency"]  # the two requests' time in the model, apart from the bus's
+    assert served["requests"] == 2 and 0 < served["p50_ms"] <= served["p99_ms"]
 
 
 def test_spec_mismatch_is_named(processes, run_id, port, bus, checkpoints):
@@ -39,6 +43,7 @@ def test_spec_mismatch_is_named(processes, run_id, port, bus, checkpoints):
     assert err.value.kind == "SpecMismatch"
     info = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(Command(name="info")).data
     assert info["spec"]["proprio_dim"] == 9 and info["checkpoint"]
+    assert info["model_latency"] == {"requests": 0}  # refused before it reached the model
 
 
 def test_hot_reload_under_concurrent_requests_drops_nothing(processes, run_id, port, bus, checkpoints):
