@@ -42,6 +42,10 @@ class ModelServerConfig(ServiceConfig):
             raise ValueError("max_batch and torch_threads must be >= 1")
 
 
+def _import_learning() -> None:
+    import services.learning  # noqa: F401 - torch and the model code, ahead of the first load
+
+
 class ModelNotReady(RuntimeError):
     """No checkpoint is loaded yet (none given at start and none announced)."""
 
@@ -49,8 +53,8 @@ class ModelNotReady(RuntimeError):
 class ModelSlot:
     """The model being served; swapped atomically when a reload finishes."""
 
-    def __init__(self, kind: str):
-        self.kind = kind
+    def __init__(self, kind: str, torch_threads: int = 1):
+        self.kind, self.torch_threads = kind, torch_threads
         self._current: tuple[Any, str] | None = None
         self._lock = threading.Lock()
         self._loading = threading.Lock()
@@ -67,8 +71,11 @@ class ModelSlot:
         return None if self._current is None else self._current[1]
 
     def load(self, path: str) -> str:
+        import torch
+
         from services.learning import load_checkpoint
 
+        torch.set_num_threads(self.torch_threads)
         with self._loading:  # one load at a time; requests keep using the current model meanwhile
             model = load_checkpoint(path, kind=self.kind)
             model.eval()
@@ -114,12 +121,14 @@ class ModelService(Service):
         raise NotImplementedError
 
     def setup(self) -> None:
-        import torch
-
-        torch.set_num_threads(self.config.torch_threads)
-        self.slot = ModelSlot(self.kind)
+        self.slot = ModelSlot(self.kind, self.config.torch_threads)
         if self.config.checkpoint:
             self.slot.load(self.config.checkpoint)
+        else:
+            # Nothing to serve until a checkpoint is announced: go live at once and import torch
+            # (~2.5 s of CPU, three model servers starting beside the rest of a stack on two cores)
+            # in the background, so the first reload does not wait for it either.
+            threading.Thread(target=_import_learning, name=f"{self.kind}-import", daemon=True).start()
         self.batcher = Batcher(self.run_batch, self.config.max_batch, name=f"{self.kind}-batcher")
         self.model_latency = RecentLatencies()
         # handlers wait for their batch: they must not sit on Zenoh's receive thread
