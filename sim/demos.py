@@ -10,14 +10,19 @@ description as their task string (kind "skill-demo"). Without ``--stage``, skill
 through the task's stages. Unsuccessful demonstrations are discarded unless ``--keep-failures``.
 
 Episodes go to the LeRobot-v3 dataset writer (``shared.dataset``) through ``open_sink``, the one
-place that knows the storage format.
+place that knows the storage format. With ``--workers N`` the episodes run in N spawned processes,
+each with its own Env, and are written here in seed order: an episode depends only on its seed, so
+the dataset is the same whatever N.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import sys
 import time
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -65,9 +70,13 @@ def _parse(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--resolution", type=int, default=DEFAULT_RESOLUTION, help="square image size")
     parser.add_argument("--control-hz", type=int, default=int(DEFAULT_CONTROL_HZ))
     parser.add_argument("--keep-failures", action="store_true", help="also keep unsuccessful demos")
+    parser.add_argument("--workers", type=int, default=1, help="processes that run episodes (the same dataset "
+                                                               "whatever the number)")
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error("--n must be >= 1")
+    if args.workers < 1:
+        parser.error("--workers must be >= 1")
     if args.action_noise < 0:
         parser.error("--action-noise must be >= 0")
     if args.hold_steps < 0:
@@ -86,30 +95,69 @@ def _parse(argv: list[str]) -> argparse.Namespace:
     return args
 
 
+Episode = tuple[dict[str, Any], list[dict[str, Any]]]  # (the expert's outcome, the frames it recorded)
+
+
+def _env(args: argparse.Namespace) -> Env:
+    return Env(args.task, control_hz=args.control_hz, cameras=args.cameras, resolution=args.resolution)
+
+
+def _stage_of(env: Env, args: argparse.Namespace, i: int) -> int:
+    """The stage skill demo ``i`` demonstrates: ``--stage``, else the stages in turn."""
+    stages = [s.name for s in env.task.stages]
+    return stages.index(args.stage) if args.stage else i % len(stages)
+
+
+def _demo(env: Env, args: argparse.Namespace, i: int) -> Episode:
+    """Episode ``i`` of the run: seed ``args.seed + i``, from ``env.reset`` on (nothing carries over)."""
+    seed = args.seed + i
+    recorded: list[dict[str, Any]] = []
+
+    def record(obs, action, stage_index):
+        recorded.append(frame_from(obs, action, stage_index, CONTROL_SOURCE))
+
+    if args.kind == "task":
+        return run_task_demo(env, seed, on_frame=record), recorded
+    return run_skill_demo(env, _stage_of(env, args, i), seed, fault=args.fault, on_frame=record, action_noise_m=args.action_noise,
+                          hold_steps=args.hold_steps), recorded
+
+
+_worker: dict[str, Any] = {}  # a worker process's Env and arguments, made once by _start_worker
+
+
+def _start_worker(args: argparse.Namespace) -> None:
+    _worker.update(env=_env(args), args=args)
+
+
+def _demo_in_worker(i: int) -> Episode:
+    return _demo(_worker["env"], _worker["args"], i)
+
+
+def _episodes(env: Env, args: argparse.Namespace) -> Iterator[Episode]:
+    if args.workers == 1:
+        for i in range(args.n):
+            yield _demo(env, args, i)
+        return
+    # spawn, never fork: the caller may hold a Zenoh session (skillshot improve does)
+    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_start_worker, initargs=(args,)) as pool:
+        yield from pool.map(_demo_in_worker, range(args.n))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parse(list(sys.argv[1:] if argv is None else argv))
-    env = Env(args.task, control_hz=args.control_hz, cameras=args.cameras, resolution=args.resolution)
-    stages = [s.name for s in env.task.stages]
+    env = _env(args)
     sink = open_sink(args.out, args.control_hz, build_features(env.task, env.cameras, env.resolution))
     started = time.perf_counter()
     kept = failed = frames = 0
-    bar = tqdm(range(args.n), desc=f"{args.task} {args.kind} demos", unit="ep")
+    bar = tqdm(_episodes(env, args), total=args.n, desc=f"{args.task} {args.kind} demos", unit="ep")
     try:
-        for i in bar:
+        for i, (outcome, recorded) in enumerate(bar):
             seed = args.seed + i
-            stage = stages.index(args.stage) if args.stage else i % len(stages)
-            recorded: list[dict[str, Any]] = []
-
-            def record(obs, action, stage_index, _recorded=recorded):
-                _recorded.append(frame_from(obs, action, stage_index, CONTROL_SOURCE))
-
             if args.kind == "task":
-                outcome = run_task_demo(env, seed, on_frame=record)
                 task_text, kind = env.task.instruction, "demo"
             else:
-                outcome = run_skill_demo(env, stage, seed, fault=args.fault, on_frame=record,
-                                         action_noise_m=args.action_noise, hold_steps=args.hold_steps)
-                task_text, kind = env.task.stages[stage].description, "skill-demo"
+                task_text, kind = env.task.stages[_stage_of(env, args, i)].description, "skill-demo"
             if not recorded or not (outcome["success"] or args.keep_failures):
                 failed += int(not outcome["success"])
                 continue
@@ -128,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
             frames += len(recorded)
             bar.set_postfix(kept=kept, failed=failed)
     finally:
+        bar.close()
         sink.close()
         env.close()
     elapsed = time.perf_counter() - started

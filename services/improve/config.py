@@ -77,7 +77,8 @@ class ImproveConfig:
     judge: str = option("sim-truth", "judge backend: sim-truth, openai or gemini")
     seed: int = option(0, "training seed (the data's seed ranges are fixed: SEED_BASE)")
     port: int = option(0, "router port of the stack this run starts (0: pick a free one)")
-    threads: int = option(2, "torch threads for training")
+    threads: int = option(2, "CPU cores the run's own work uses: torch threads for training, processes for the "
+                             "expert demos (the demos are the same whatever the number)")
 
     def __post_init__(self) -> None:
         from sim.registry import TASKS

@@ -29,6 +29,15 @@ N_EXEC = 8
 NO_PROGRESS_S = 8.0
 
 
+# Fewer episodes than this per extra process run faster in one: spawning a worker (imports, Env) takes
+# ~2 s, an expert episode ~0.1-0.3 s.
+EPISODES_PER_WORKER = 20
+
+
+def _workers(episodes: int, workers: int) -> int:
+    return max(1, min(workers, episodes // EPISODES_PER_WORKER))
+
+
 def _exists(path: Path) -> bool:
     return (path / "meta" / "info.json").exists()
 
@@ -43,26 +52,27 @@ def _fresh(out: Path) -> None:
         shutil.rmtree(out)
 
 
-def expert_demos(task: str, out: Path, n: int, seed: int, cameras: tuple[str, ...]) -> Path:
+def expert_demos(task: str, out: Path, n: int, seed: int, cameras: tuple[str, ...], workers: int = 1) -> Path:
     _fresh(out)
     code = demos.main(["--task", task, "--n", str(n), "--out", str(out), "--seed", str(seed),
-                       "--cameras", _camera_flag(cameras)])
+                       "--cameras", _camera_flag(cameras), "--workers", str(_workers(n, workers))])
     if code:
         raise RuntimeError(f"expert demos for {task} produced no episode")
     return out
 
 
 def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[str, ...],
-                action_noise_m: float = 0.0, hold_steps: int = SKILL_HOLD_STEPS) -> dict[str, str]:
+                action_noise_m: float = 0.0, hold_steps: int = SKILL_HOLD_STEPS, workers: int = 1) -> dict[str, str]:
     """Skill demos of every stage into one dataset (``per_stage`` attempted, failed ones dropped, each
-    optionally disturbed: ``sim.experts.rollout.run_skill_demo``); returns the library (stage name ->
-    description)."""
+    optionally disturbed: ``sim.experts.rollout.run_skill_demo``; ``workers`` processes run them);
+    returns the library (stage name -> description)."""
     stages = TASKS[task].stages
     _fresh(out)
     for i, stage in enumerate(stages):
         demos.main(["--task", task, "--kind", "skill", "--stage", stage.name, "--n", str(per_stage),
                     "--out", str(out), "--seed", str(seed + i * per_stage), "--cameras", _camera_flag(cameras),
-                    "--action-noise", str(action_noise_m), "--hold-steps", str(hold_steps)])
+                    "--action-noise", str(action_noise_m), "--hold-steps", str(hold_steps),
+                    "--workers", str(_workers(per_stage, workers))])
     return {stage.name: stage.description for stage in stages}
 
 

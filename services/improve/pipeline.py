@@ -170,10 +170,10 @@ class Experiment:
         self.state.adopt(cfg.recorded())
         d0 = self._path("d0")
         self._timed("demos", lambda: {"path": str(initial.expert_demos(
-            cfg.task, d0, cfg.n_demos, cfg.seeds("demos", 1)[0], self.cameras))})
+            cfg.task, d0, cfg.n_demos, cfg.seeds("demos", 1)[0], self.cameras, workers=cfg.threads))})
         library = self._timed("skill_demos", lambda: {"path": str(self._path("skills")), "skills": initial.skill_demos(
             cfg.task, self._path("skills"), cfg.skill_demos, cfg.seeds("skill_demos", 1)[0], self.cameras,
-            cfg.skill_action_noise, cfg.skill_hold_steps)})["skills"]
+            cfg.skill_action_noise, cfg.skill_hold_steps, workers=cfg.threads)})["skills"]
         model = {"obs_mode": cfg.obs_mode}
         policy = self._timed("policy0", lambda: self._train(TrainJob(
             kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=cfg.policy_model(),

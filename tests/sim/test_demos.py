@@ -57,3 +57,19 @@ def test_bad_arguments_are_refused():
         main(["--task", "stack3", "--out", "/tmp/x", "--kind", "skill", "--action-noise", "-1"])
     with pytest.raises(SystemExit):
         main(["--task", "stack3", "--out", "/tmp/x", "--kind", "skill", "--hold-steps", "-1"])
+    with pytest.raises(SystemExit):
+        main(["--task", "stack3", "--out", "/tmp/x", "--workers", "0"])
+
+
+@pytest.mark.parametrize("kind", ["task", "skill"])
+def test_workers_write_the_same_dataset_as_one_process(tmp_path, kind):
+    common = ["--task", "drawer", "--kind", kind, "--n", "3", "--cameras", "none", "--seed", "11", "--keep-failures"]
+    assert main([*common, "--out", str(tmp_path / "one")]) == 0
+    assert main([*common, "--out", str(tmp_path / "two"), "--workers", "2"]) == 0
+    one, two = dataset.DatasetReader(tmp_path / "one"), dataset.DatasetReader(tmp_path / "two")
+    assert [e["meta"]["seed"] for e in two.episodes] == [e["meta"]["seed"] for e in one.episodes] == [11, 12, 13]
+    for index in range(3):
+        assert two.task_of(index) == one.task_of(index)
+        a, b = one.load_episode(index), two.load_episode(index)
+        for key in ("action", "observation.state", "observation.environment_state", "stage"):
+            np.testing.assert_array_equal(a[key], b[key])

@@ -82,3 +82,11 @@ def test_the_task_policy_reads_every_proprio_feature_unless_told():
     assert masked.recorded()["policy_masked_proprio"] == ["width"]
     with pytest.raises(ValueError, match="policy_masked_proprio: unknown proprio features \\['grip'\\]"):
         ImproveConfig(task="drawer", policy_masked_proprio=("grip",))
+
+
+def test_expert_demos_use_the_run_cores_only_when_there_are_episodes_enough():
+    from services.improve.initial import EPISODES_PER_WORKER, _workers
+
+    assert _workers(400, 2) == 2
+    assert _workers(2 * EPISODES_PER_WORKER - 1, 2) == 1  # a second process would not pay for its start
+    assert _workers(6, 2) == 1 and _workers(400, 1) == 1
