@@ -118,8 +118,9 @@ def _demo(env: Env, args: argparse.Namespace, i: int) -> Episode:
 
     if args.kind == "task":
         return run_task_demo(env, seed, on_frame=record), recorded
-    return run_skill_demo(env, _stage_of(env, args, i), seed, fault=args.fault, on_frame=record, action_noise_m=args.action_noise,
-                          hold_steps=args.hold_steps), recorded
+    outcome = run_skill_demo(env, _stage_of(env, args, i), seed, fault=args.fault, on_frame=record,
+                             action_noise_m=args.action_noise, hold_steps=args.hold_steps)
+    return outcome, recorded
 
 
 _worker: dict[str, Any] = {}  # a worker process's Env and arguments, made once by _start_worker

@@ -160,7 +160,7 @@ class ModelService(Service):
     def describe(self) -> dict[str, Any]:
         info: dict[str, Any] = {"kind": self.kind, "checkpoint": self.slot.checkpoint_id,
                                 "reloads": self.slot.reloads, "mean_batch": round(self.batcher.mean_batch, 2),
-                "model_latency": self.model_latency.summary()}
+                                "model_latency": self.model_latency.summary()}
         if self.slot.checkpoint_id is not None:
             model, _ = self.slot.get()
             info["spec"] = model.spec.to_dict()
