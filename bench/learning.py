@@ -10,8 +10,9 @@ batch 1, p50 <= 2 ms in-process on this CPU; a 3,000-step, batch-256 ``state`` r
 Also the chunk latency through a policy-server process: one client in blocks interleaved with
 in-process blocks (as a ratio to in-process, and the ms the bus adds to the server's own model time,
 from its ``info``: target <= bench/bus.py's round trip), beside in-process calls after an idle gap
-(what a server's forward pass always follows), then 8 concurrent clients; ``--sim`` adds the sim experiments of ``bench/learning_sim.py`` (BC success vs number of
-demos, each skill's success from perturbed starts, the value model's trigger accuracy).
+(what a server's forward pass always follows), then 8 concurrent clients; ``--sim`` adds the sim
+experiments of ``bench/learning_sim.py`` (BC success vs number of demos, each skill's success from
+perturbed starts, the value model's trigger accuracy).
 """
 
 from __future__ import annotations
