@@ -26,7 +26,7 @@ def of_episodes(rate: float | None, episodes: int | None) -> str:
     return f"{format_rate(rate)} ({round(rate * episodes)} of {episodes})"
 
 
-def _retained(rollouts: list[dict[str, Any]]) -> tuple[int, int]:
+def retained_counts(rollouts: list[dict[str, Any]]) -> tuple[int, int]:
     """(segments, frames) kept as R_k: accepted repairs of rollouts the judge confirmed complete."""
     segments = [s for r in rollouts if r["status"] == "complete" for s in r["segments"] if s["accepted"]]
     return len(segments), sum(s["end"] - s["start"] for s in segments)
@@ -39,7 +39,7 @@ def rows(state: dict[str, Any]) -> list[dict[str, Any]]:
         rollouts = record["collect"]["rollouts"]
         statuses = {s: sum(r["status"] == s for r in rollouts) for s in
                     ("complete", "incomplete", "discarded", "failed-infrastructure")}
-        segments, frames = _retained(rollouts)
+        segments, frames = retained_counts(rollouts)
         out.append({"round": record["round"], "eval": record["eval"], "checkpoint": record["update"],
                     "statuses": statuses, "retained_segments": segments, "retained_frames": frames,
                     "collect_s": record["collect"]["wall_s"], "update_s": record["update"].get("wall_s"),

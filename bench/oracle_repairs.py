@@ -1,0 +1,257 @@
+"""What the skills and the hand-back cost an update: a round again, with perfect skills and a prompt hand-back.
+
+``python bench/oracle_repairs.py RUN_DIR [--round 0] [--train-seeds 0,1,2] [--arms 0,1,2,3] [--keep DIR]``
+
+``RUN_DIR`` is the output of a ``skillshot improve`` run (its ``state.json`` names the checkpoints and
+settings). Round k's shooting rollouts are run again in this process on the same seeds, with the policy
+that collected them, the sim-truth judge and the shooter's parameters, changing one or two things (``ARMS``):
+
+* the skills: the run's learned library, or every trial played by its stage's scripted expert
+  (:class:`sim.experts.oracle.ExpertSkills`, which reads the sim);
+* the hand-back: the run's value model checks a skill's chunks and the judge verifies after c = 8
+  non-negative checks or M actions, or the check is the sim's truth (non-negative once the trial's stage
+  holds, c = ``--handback-c``), so the judge is asked as soon as the stage is done.
+
+Each row's rollouts are recorded and retained as the loop retains them (accepted repair segments of
+complete rollouts); the collecting policy is fine-tuned on D_0 u R_0..R_k exactly as the round's update
+was, once per training seed, and evaluated unaided on the run's evaluation seeds.
+
+Read it as bounds. If perfect skills lift the update, better skills are where the gain is; if only a
+prompt hand-back does, the repairs' idle tails (a skill holding still until the value model is content)
+are what the policy learns to stop from; if neither, the learner limits the loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+ROBOT = "r0"
+
+
+class _TruthRobot:
+    """The sim robot, noting after each call which stages held in the state it returned."""
+
+    def __init__(self, robot: Any):
+        self.robot, self.robot_id = robot, robot.robot_id
+        # id(observation.state) -> (that state, the predicates), for the last few results: the critic scores
+        # a skill chunk while the robot executes it, so the next result may already be in
+        self.noted: collections.OrderedDict[int, tuple[Any, list[bool]]] = collections.OrderedDict()
+
+    def stages_held(self, state: Any) -> list[bool] | None:
+        entry = self.noted.get(id(state))
+        return entry[1] if entry is not None and entry[0] is state else None
+
+    def _noted(self, result: Any) -> Any:
+        state = result.observation.state
+        self.noted[id(state)] = state, list(self.robot.env.monitor.predicates)
+        while len(self.noted) > 8:
+            self.noted.popitem(last=False)
+        return result
+
+    def reset(self, seed: int | None = None) -> Any:
+        return self._noted(self.robot.reset(seed))
+
+    def step(self, actions: Any, **kwargs: Any) -> Any:
+        return self._noted(self.robot.step(actions, **kwargs))
+
+    def state(self) -> dict[str, Any]:
+        return self.robot.state()
+
+
+class _TruthAtHandback:
+    """The value model on the policy's chunks; on a skill's, the sim's truth: non-negative once its stage holds.
+
+    So with c = 1-2 the judge verifies as soon as the stage is done, instead of after c checks of the value
+    model (which on these runs rarely gives them, and the trial runs to its M actions)."""
+
+    def __init__(self, model: Any, robot: _TruthRobot):
+        self.model, self.robot = model, robot
+        self.trial_stage: int | None = None
+
+    def on_event(self, kind: str, data: dict[str, Any]) -> None:
+        if kind == "skill_start":
+            self.trial_stage = int(data["stage"])
+        elif kind in ("handback", "episode_start", "discard"):  # a rollout can end inside a trial
+            self.trial_stage = None
+
+    def value(self, obs: dict[str, Any], chunk: np.ndarray) -> float:
+        if self.trial_stage is None:
+            return self.model.value(obs, chunk)
+        held = self.robot.stages_held(obs["state"])
+        if held is None:
+            raise RuntimeError("a skill chunk was scored on an observation the robot did not return last")
+        return 0.5 if held[self.trial_stage] else -0.5
+
+
+def collect(state: dict[str, Any], round_index: int, out: Path, rollouts: int, skills_kind: str,
+            handback: str, handback_c: int) -> list[dict]:
+    """Round ``round_index``'s shooting rollouts again in this process, recorded under ``out``.
+
+    ``skills_kind``: ``learned`` (the run's library) or ``expert`` (:class:`sim.experts.oracle.ExpertSkills`);
+    ``handback``: ``value`` (the run's value model checks the skill, c as the run) or ``truth``
+    (:class:`_TruthAtHandback`, c = ``handback_c``)."""
+    from tqdm import tqdm
+
+    from services.improve.config import ImproveConfig
+    from services.judge.backends.sim_truth import SimTruthJudge
+    from services.learning import SkillLibrary, load_checkpoint
+    from services.recorder.service import Recorder
+    from services.shooter.loop import ShootingLoop, ShootingParams
+    from services.sim.robot import SimRobot
+    from shared.messages import EpisodeEvent
+    from sim.env import Env
+    from sim.experts.oracle import ExpertSkills
+
+    cfg = ImproveConfig(**{**state["config"], "out": str(out)})
+    phases = state["phases"]
+    policy = load_checkpoint(_collecting_policy(state, round_index), kind="policy")
+    env = Env(cfg.task, cameras=())
+    recorder = Recorder(out, fps=int(round(1 / env.control_dt)), end_timeout_s=5.0)
+    robot = _TruthRobot(SimRobot(ROBOT, env, on_frame=recorder.handle))
+    experts = ExpertSkills(env, horizon=policy.config.horizon) if skills_kind == "expert" else None
+    skills = experts or SkillLibrary(load_checkpoint(phases["skills"]["path"], kind="skill"))
+    value = load_checkpoint(phases["value"]["path"], kind="value")
+    critic = _TruthAtHandback(value, robot) if handback == "truth" else value
+
+    def emit(kind: str, episode: int, step: int, data: dict[str, Any]) -> None:
+        if kind == "skill_start" and experts is not None:
+            experts.start_trial()
+        if isinstance(critic, _TruthAtHandback):
+            critic.on_event(kind, data)
+        recorder.handle(EpisodeEvent(robot_id=ROBOT, episode=episode, step=step, kind=kind, data=data))
+
+    c = handback_c if handback == "truth" else cfg.consecutive_ok
+    params = ShootingParams(consecutive_ok=c, complete_check_every=2, audit=True)
+    loop = ShootingLoop(robot, policy, critic, skills, SimTruthJudge(lambda _robot_id: robot.state()), params,
+                        emit, env.task.instruction, [s.name for s in env.task.stages])
+    results = []
+    try:
+        for seed in tqdm(cfg.seeds("collect", rollouts, round_index), desc=f"{skills_kind} skills, {handback} "
+                         "hand-back", unit="ep"):
+            results.append(loop.run(seed, round_index=round_index, dataset=f"round-{round_index}").summary())
+    finally:
+        recorder.close()
+        env.close()
+    return results
+
+
+def _collecting_policy(state: dict[str, Any], round_index: int) -> str:
+    """The checkpoint that collected round ``round_index`` (and is the parent of its update)."""
+    return state["phases"]["policy0"]["path"] if round_index == 0 else state["rounds"][round_index - 1]["update"]["path"]
+
+
+def update_and_evaluate(state: dict[str, Any], round_index: int, repairs: list[str], seed: int,
+                        out: Path) -> dict[str, Any]:
+    """The round's fine-tune (same parent, steps, lr, warm-up) on D_0 + ``repairs``, then unaided evaluation."""
+    from services.improve.config import ImproveConfig
+    from services.learning import load_checkpoint
+    from services.shooter.evaluate import evaluate
+    from services.sim.robot import SimRobot
+    from services.trainer.data import DataPart
+    from services.trainer.jobs import TrainJob, run
+    from sim.env import Env
+
+    cfg = ImproveConfig(**state["config"])
+    phases = state["phases"]
+    parent = _collecting_policy(state, round_index)
+    parts = (DataPart(phases["demos"]["path"]), *(DataPart(path, take="repairs") for path in repairs))
+    job = TrainJob(kind="policy", data=parts, out=str(out), parent=parent,
+                   train={"steps": cfg.finetune_steps, "batch_size": cfg.batch_size, "seed": seed,
+                          "num_threads": cfg.threads, "progress": True, "lr": cfg.finetune_lr, "warmup_steps": 50})
+    result = run(job)
+    import torch
+
+    torch.set_num_threads(1)
+    env = Env(cfg.task, cameras=())
+    try:
+        evaluation = evaluate(SimRobot(ROBOT, env), load_checkpoint(str(result.checkpoint_path), kind="policy"),
+                              env.task.instruction, cfg.seeds("eval", cfg.n_eval))
+    finally:
+        env.close()
+    return evaluation.as_dict()
+
+
+def _ci(estimate: dict[str, Any]) -> str:
+    low, high = estimate["ci95"]
+    return f"{estimate['mean']:.2f} [{low:.2f}, {high:.2f}]"
+
+
+ARMS = {  # name -> (skills, hand-back); "run" = the run's own round data, not collected again
+    "learned skills, value-model hand-back (the run's round)": ("learned", "run"),
+    "learned skills, hand-back when the stage holds": ("learned", "truth"),
+    "experts as skills, value-model hand-back": ("expert", "value"),
+    "experts as skills, hand-back when the stage holds": ("expert", "truth"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from services.improve.report import retained_counts
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--round", type=int, default=0, help="the round to run again (its collecting policy)")
+    parser.add_argument("--train-seeds", default="0,1,2", help="fine-tune seeds, comma-separated")
+    parser.add_argument("--rollouts", type=int, default=0, help="shooting rollouts (0: the run's own number)")
+    parser.add_argument("--arms", default=",".join(str(i) for i in range(len(ARMS))),
+                        help="which rows to run (0-based, comma-separated): " + "; ".join(
+                            f"{i}: {name}" for i, name in enumerate(ARMS)))
+    parser.add_argument("--handback-c", type=int, default=2, help="c of the hand-back-when-the-stage-holds arms")
+    parser.add_argument("--keep", type=Path, help="keep the arms' datasets and checkpoints here")
+    args = parser.parse_args(argv)
+    state = json.loads((args.run_dir / "state.json").read_text())
+    if len(state["rounds"]) <= args.round:
+        parser.error(f"{args.run_dir} has {len(state['rounds'])} round(s); round {args.round} was not run")
+    rollouts = args.rollouts or state["config"]["rollouts"]
+    seeds = [int(s) for s in args.train_seeds.split(",") if s]
+    names = [list(ARMS)[int(i)] for i in args.arms.split(",") if i]
+    earlier = [state["rounds"][j]["collect"]["dataset"] for j in range(args.round)]
+    results: dict[str, tuple[list[dict], list[dict]]] = {}
+    with tempfile.TemporaryDirectory(prefix="oracle-repairs-") as tmp:
+        root = args.keep or Path(tmp)
+        for index, name in enumerate(names):
+            skills_kind, handback = ARMS[name]
+            if handback == "run":
+                rollout_list = state["rounds"][args.round]["collect"]["rollouts"][:rollouts]
+                data = state["rounds"][args.round]["collect"]["dataset"]
+            else:
+                out = root / f"arm-{index}"
+                rollout_list = collect(state, args.round, out / "datasets", rollouts, skills_kind, handback,
+                                       args.handback_c)
+                data = str(out / "datasets" / f"round-{args.round}" / ROBOT)
+            results[name] = rollout_list, [update_and_evaluate(state, args.round, [*earlier, data], seed,
+                                                               root / "checkpoints") for seed in seeds]
+    task = state["config"]["task"]
+    before = state["phases"]["eval0"] if args.round == 0 else state["rounds"][args.round - 1]["eval"]
+    print(f"\n## {task}, round {args.round}'s update from repairs of learned and of perfect skills "
+          f"({rollouts} shooting rollouts per row; before the update: success {_ci(before['success'])}, "
+          f"progress {before['progress']['mean']:.2f})\n")
+    print("| skills, hand-back | complete / incomplete / discarded | repairs retained (segments, frames) | "
+          "median actions per accepted repair | " + " | ".join(f"success, train seed {s}" for s in seeds)
+          + " | mean success | mean progress |")
+    print("|---|---|---|---:|" + "---|" * len(seeds) + "---:|---:|")
+    for name, (rollout_list, evaluations) in results.items():
+        statuses = " / ".join(str(sum(r["status"] == s for r in rollout_list))
+                              for s in ("complete", "incomplete", "discarded"))
+        segments, frames = retained_counts(rollout_list)
+        lengths = [s["end"] - s["start"] for r in rollout_list for s in r["segments"] if s["accepted"]]
+        cells = " | ".join(_ci(e["success"]) for e in evaluations)
+        print(f"| {name} | {statuses} | {segments}, {frames:,} | {np.median(lengths) if lengths else 0:.0f} | "
+              f"{cells} | {np.mean([e['success']['mean'] for e in evaluations]):.2f} | "
+              f"{np.mean([e['progress']['mean'] for e in evaluations]):.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
