@@ -168,8 +168,7 @@ def update_and_evaluate(state: dict[str, Any], round_index: int, repairs: list[s
     parent = _collecting_policy(state, round_index)
     parts = (DataPart(phases["demos"]["path"]), *(DataPart(path, take="repairs") for path in repairs))
     job = TrainJob(kind="policy", data=parts, out=str(out), parent=parent,
-                   train={"steps": cfg.finetune_steps, "batch_size": cfg.batch_size, "seed": seed,
-                          "num_threads": cfg.threads, "progress": True, "lr": cfg.finetune_lr, "warmup_steps": 50})
+                   train=cfg.update_training(seed=seed, progress=True))
     result = run(job)
     import torch
 

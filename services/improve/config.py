@@ -22,6 +22,8 @@ TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
     "drawer": {"demos": 10, "eval_episodes": 20},
 }
+# A round's update warms its learning rate up over this many steps (a fresh model: TrainConfig's default).
+UPDATE_WARMUP_STEPS = 50
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -113,6 +115,15 @@ class ImproveConfig:
         if self.policy_masked_proprio:
             model["masked_proprio"] = list(self.policy_masked_proprio)
         return {**model, "relative_actions": True, "yaw_features": True} if self.policy_relative else model
+
+    def training(self, steps: int, **extra: Any) -> dict[str, Any]:
+        """TrainConfig fields of one of the run's training jobs (``extra`` overrides or adds fields)."""
+        return {"steps": steps, "batch_size": self.batch_size, "seed": self.seed, "num_threads": self.threads,
+                "progress": False, **extra}
+
+    def update_training(self, **extra: Any) -> dict[str, Any]:
+        """TrainConfig fields of a round's update: the fine-tune of the previous checkpoint."""
+        return self.training(self.finetune_steps, lr=self.finetune_lr, warmup_steps=UPDATE_WARMUP_STEPS, **extra)
 
     @property
     def n_demos(self) -> int:

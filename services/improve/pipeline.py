@@ -158,10 +158,6 @@ class Experiment:
         """
         return self.root / "datasets" / self.bus.keys.run_id / "initial" / name
 
-    def _training(self, steps: int, **extra: Any) -> dict[str, Any]:
-        return {"steps": steps, "batch_size": self.cfg.batch_size, "seed": self.cfg.seed,
-                "num_threads": self.cfg.threads, "progress": False, **extra}
-
     # --- phases ----------------------------------------------------------------------------
 
     def run(self) -> dict[str, Any]:
@@ -177,11 +173,11 @@ class Experiment:
         model = {"obs_mode": cfg.obs_mode}
         policy = self._timed("policy0", lambda: self._train(TrainJob(
             kind="policy", data=(DataPart(str(d0)),), out=str(self.root / "checkpoints"), model=cfg.policy_model(),
-            train=self._training(cfg.n_policy_steps))))
+            train=cfg.training(cfg.n_policy_steps))))
         skills = self._timed("skills", lambda: self._train(TrainJob(
             kind="skill", data=(DataPart(str(self._path("skills"))),), out=str(self.root / "checkpoints"),
             model={**model, "masked_proprio": cfg.skill_masked_proprio}, skills=library, per_skill=cfg.per_skill,
-            train=self._training(cfg.skill_steps))))
+            train=cfg.training(cfg.skill_steps))))
         labelled = self._path("labelled")
         n_train = max(1, (2 * cfg.labelled_rollouts) // 3)
         self._timed("labelled", lambda: {"path": str(initial.labelled_rollouts(
@@ -205,7 +201,7 @@ class Experiment:
 
         split = DataPart(str(labelled), episodes=tuple(range(n_train)))
         result = self._train(TrainJob(kind="value", data=(split,), out=str(self.root / "checkpoints"),
-                                      model=model, train=self._training(self.cfg.value_steps)))
+                                      model=model, train=self.cfg.training(self.cfg.value_steps)))
         result["trigger_audit"] = trigger_audit(result["path"], labelled, held_out_from=n_train)
         return result
 
@@ -244,8 +240,7 @@ class Experiment:
         started = time.monotonic()
         update = self._train(TrainJob(kind="policy", data=tuple(parts), out=str(self.root / "checkpoints"),
                                       parent=current["path"], announce=f"policy/{cfg.task}",
-                                      train=self._training(cfg.finetune_steps, lr=cfg.finetune_lr,
-                                                           warmup_steps=50)))
+                                      train=cfg.update_training()))
         update["wall_s"] = round(time.monotonic() - started, 2)
         self._wait_loaded("policy", update["checkpoint_id"])
         started = time.monotonic()
