@@ -1,6 +1,6 @@
 """What the skills and the hand-back cost an update: a round again, with perfect skills and a prompt hand-back.
 
-``python bench/oracle_repairs.py RUN_DIR [--round 0] [--train-seeds 0,1,2] [--arms 0,1,2,3] [--keep DIR]``
+``python bench/oracle_repairs.py RUN_DIR [--round 0] [--train-seeds 0,1,2] [--arms 0,1,2,3] [--chain K] [--keep DIR]``
 
 ``RUN_DIR`` is the output of a ``skillshot improve`` run (its ``state.json`` names the checkpoints and
 settings). Round k's shooting rollouts are run again in this process on the same seeds, with the policy
@@ -15,6 +15,10 @@ that collected them, the sim-truth judge and the shooter's parameters, changing 
 Each row's rollouts are recorded and retained as the loop retains them (accepted repair segments of
 complete rollouts); the collecting policy is fine-tuned on D_0 u R_0..R_k exactly as the round's update
 was, once per training seed, and evaluated unaided on the run's evaluation seeds.
+
+With ``--chain K`` each chosen arm instead runs K rounds in a row from round k, each collected by the
+previous round's update (one training seed): the loop itself with an oracle in it, to see where the
+rounds lead.
 
 Read it as bounds. If perfect skills lift the update, better skills are where the gain is; if only a
 prompt hand-back does, the repairs' idle tails (a skill holding still until the value model is content)
@@ -95,13 +99,15 @@ class _TruthAtHandback:
         return 0.5 if held[self.trial_stage] else -0.5
 
 
-def collect(state: dict[str, Any], round_index: int, out: Path, rollouts: int, skills_kind: str,
+def collect(state: dict[str, Any], round_index: int, policy_path: str, out: Path, rollouts: int, skills_kind: str,
             handback: str, handback_c: int) -> list[dict]:
-    """Round ``round_index``'s shooting rollouts again in this process, recorded under ``out``.
+    """Round ``round_index``'s shooting rollouts (its seeds) by ``policy_path`` in this process, recorded under
+    ``out``.
 
     ``skills_kind``: ``learned`` (the run's library) or ``expert`` (:class:`sim.experts.oracle.ExpertSkills`);
     ``handback``: ``value`` (the run's value model checks the skill, c as the run) or ``truth``
     (:class:`_TruthAtHandback`, c = ``handback_c``)."""
+    import torch
     from tqdm import tqdm
 
     from services.improve.config import ImproveConfig
@@ -114,9 +120,11 @@ def collect(state: dict[str, Any], round_index: int, out: Path, rollouts: int, s
     from sim.env import Env
     from sim.experts.oracle import ExpertSkills
 
+    # as the model servers run: rollouts are chaotic, so a thread count's float rounding changes them
+    torch.set_num_threads(1)
     cfg = ImproveConfig(**{**state["config"], "out": str(out)})
     phases = state["phases"]
-    policy = load_checkpoint(_collecting_policy(state, round_index), kind="policy")
+    policy = load_checkpoint(policy_path, kind="policy")
     env = Env(cfg.task, cameras=())
     recorder = Recorder(out, fps=int(round(1 / env.control_dt)), end_timeout_s=5.0)
     robot = _TruthRobot(SimRobot(ROBOT, env, on_frame=recorder.handle))
@@ -152,9 +160,10 @@ def _collecting_policy(state: dict[str, Any], round_index: int) -> str:
     return state["phases"]["policy0"]["path"] if round_index == 0 else state["rounds"][round_index - 1]["update"]["path"]
 
 
-def update_and_evaluate(state: dict[str, Any], round_index: int, repairs: list[str], seed: int,
-                        out: Path) -> dict[str, Any]:
-    """The round's fine-tune (same parent, steps, lr, warm-up) on D_0 + ``repairs``, then unaided evaluation."""
+def update_and_evaluate(state: dict[str, Any], parent: str, repairs: list[str], seed: int,
+                        out: Path) -> tuple[str, dict[str, Any]]:
+    """A round's fine-tune of ``parent`` (the loop's steps, lr, warm-up) on D_0 + ``repairs``, then unaided
+    evaluation: (the new checkpoint's path, the evaluation)."""
     from services.improve.config import ImproveConfig
     from services.learning import load_checkpoint
     from services.shooter.evaluate import evaluate
@@ -165,7 +174,6 @@ def update_and_evaluate(state: dict[str, Any], round_index: int, repairs: list[s
 
     cfg = ImproveConfig(**state["config"])
     phases = state["phases"]
-    parent = _collecting_policy(state, round_index)
     parts = (DataPart(phases["demos"]["path"]), *(DataPart(path, take="repairs") for path in repairs))
     job = TrainJob(kind="policy", data=parts, out=str(out), parent=parent,
                    train=cfg.update_training(seed=seed, progress=True))
@@ -179,7 +187,7 @@ def update_and_evaluate(state: dict[str, Any], round_index: int, repairs: list[s
                               env.task.instruction, cfg.seeds("eval", cfg.n_eval))
     finally:
         env.close()
-    return evaluation.as_dict()
+    return str(result.checkpoint_path), evaluation.as_dict()
 
 
 def _ci(estimate: dict[str, Any]) -> str:
@@ -195,6 +203,44 @@ ARMS = {  # name -> (skills, hand-back); "run" = the run's own round data, not c
 }
 
 
+def _first_update(state: dict[str, Any], args: argparse.Namespace, name: str, index: int, root: Path,
+                  seeds: list[int]) -> tuple[list[dict], list[dict]]:
+    """One row: round ``args.round`` collected (or the run's own), then its update once per training seed."""
+    skills_kind, handback = ARMS[name]
+    earlier = [state["rounds"][j]["collect"]["dataset"] for j in range(args.round)]
+    if handback == "run":
+        rollouts = state["rounds"][args.round]["collect"]["rollouts"]
+        data = state["rounds"][args.round]["collect"]["dataset"]
+    else:
+        out = root / f"arm-{index}"
+        rollouts = collect(state, args.round, _collecting_policy(state, args.round), out / "datasets", args.rollouts,
+                           skills_kind, handback, args.handback_c)
+        data = str(out / "datasets" / f"round-{args.round}" / ROBOT)
+    parent = _collecting_policy(state, args.round)
+    return rollouts, [update_and_evaluate(state, parent, [*earlier, data], seed, root / "checkpoints")[1]
+                      for seed in seeds]
+
+
+def _chain(state: dict[str, Any], args: argparse.Namespace, name: str, index: int, root: Path,
+           seed: int) -> list[tuple[list[dict], dict]]:
+    """``args.chain`` rounds from round ``args.round`` on, each collected by the previous one's update:
+    [(rollouts, evaluation)] per round."""
+    skills_kind, handback = ARMS[name]
+    data = [state["rounds"][j]["collect"]["dataset"] for j in range(args.round)]
+    policy, out = _collecting_policy(state, args.round), root / f"chain-{index}"
+    rounds = []
+    for k in range(args.round, args.round + args.chain):
+        rollouts = collect(state, k, policy, out / "datasets", args.rollouts, skills_kind, handback, args.handback_c)
+        data.append(str(out / "datasets" / f"round-{k}" / ROBOT))
+        policy, evaluation = update_and_evaluate(state, policy, data, seed, out / "checkpoints")
+        rounds.append((rollouts, evaluation))
+    return rounds
+
+
+def _statuses(rollouts: list[dict]) -> str:
+    return " / ".join(str(sum(r["status"] == s for r in rollouts)) for s in ("complete", "incomplete", "discarded"))
+
+
 def main(argv: list[str] | None = None) -> int:
     from services.improve.report import retained_counts
 
@@ -207,47 +253,54 @@ def main(argv: list[str] | None = None) -> int:
                         help="which rows to run (0-based, comma-separated): " + "; ".join(
                             f"{i}: {name}" for i, name in enumerate(ARMS)))
     parser.add_argument("--handback-c", type=int, default=2, help="c of the hand-back-when-the-stage-holds arms")
+    parser.add_argument("--chain", type=int, default=0,
+                        help="instead of one update per seed: this many rounds in a row, each collected by the "
+                             "previous update (the first training seed; the run's own arm is left out)")
     parser.add_argument("--keep", type=Path, help="keep the arms' datasets and checkpoints here")
     args = parser.parse_args(argv)
     state = json.loads((args.run_dir / "state.json").read_text())
-    if len(state["rounds"]) <= args.round:
-        parser.error(f"{args.run_dir} has {len(state['rounds'])} round(s); round {args.round} was not run")
-    rollouts = args.rollouts or state["config"]["rollouts"]
+    needed = args.round if args.chain else args.round + 1  # a chain needs only the collecting policy
+    if len(state["rounds"]) < needed:
+        parser.error(f"{args.run_dir} has {len(state['rounds'])} round(s); round {needed - 1} was not run")
+    args.rollouts = args.rollouts or state["config"]["rollouts"]
     seeds = [int(s) for s in args.train_seeds.split(",") if s]
     names = [list(ARMS)[int(i)] for i in args.arms.split(",") if i]
-    earlier = [state["rounds"][j]["collect"]["dataset"] for j in range(args.round)]
-    results: dict[str, tuple[list[dict], list[dict]]] = {}
-    with tempfile.TemporaryDirectory(prefix="oracle-repairs-") as tmp:
-        root = args.keep or Path(tmp)
-        for index, name in enumerate(names):
-            skills_kind, handback = ARMS[name]
-            if handback == "run":
-                rollout_list = state["rounds"][args.round]["collect"]["rollouts"][:rollouts]
-                data = state["rounds"][args.round]["collect"]["dataset"]
-            else:
-                out = root / f"arm-{index}"
-                rollout_list = collect(state, args.round, out / "datasets", rollouts, skills_kind, handback,
-                                       args.handback_c)
-                data = str(out / "datasets" / f"round-{args.round}" / ROBOT)
-            results[name] = rollout_list, [update_and_evaluate(state, args.round, [*earlier, data], seed,
-                                                               root / "checkpoints") for seed in seeds]
+    if args.chain:
+        names = [n for n in names if ARMS[n][1] != "run"]
     task = state["config"]["task"]
     before = state["phases"]["eval0"] if args.round == 0 else state["rounds"][args.round - 1]["eval"]
-    print(f"\n## {task}, round {args.round}'s update from repairs of learned and of perfect skills "
-          f"({rollouts} shooting rollouts per row; before the update: success {_ci(before['success'])}, "
-          f"progress {before['progress']['mean']:.2f})\n")
+    heading = (f"({args.rollouts} shooting rollouts per round; before: success {_ci(before['success'])}, "
+               f"progress {before['progress']['mean']:.2f})")
+    with tempfile.TemporaryDirectory(prefix="oracle-repairs-") as tmp:
+        root = args.keep or Path(tmp)
+        if args.chain:
+            chains = {name: _chain(state, args, name, i, root, seeds[0]) for i, name in enumerate(names)}
+        else:
+            rows = {name: _first_update(state, args, name, i, root, seeds) for i, name in enumerate(names)}
+    if args.chain:
+        print(f"\n## {task}, rounds {args.round}-{args.round + args.chain - 1} in a row, training seed {seeds[0]} "
+              + heading + "\n")
+        print("| skills, hand-back | round | complete / incomplete / discarded | repairs retained (segments, frames) "
+              "| success after the update | progress |")
+        print("|---|---:|---|---|---|---:|")
+        for name, rounds in chains.items():
+            for k, (rollouts, evaluation) in enumerate(rounds, start=args.round):
+                segments, frames = retained_counts(rollouts)
+                print(f"| {name} | {k} | {_statuses(rollouts)} | {segments}, {frames:,} | "
+                      f"{_ci(evaluation['success'])} | {evaluation['progress']['mean']:.2f} |")
+        return 0
+    print(f"\n## {task}, round {args.round}'s update from repairs of learned and of perfect skills " + heading + "\n")
     print("| skills, hand-back | complete / incomplete / discarded | repairs retained (segments, frames) | "
           "median actions per accepted repair | " + " | ".join(f"success, train seed {s}" for s in seeds)
           + " | mean success | mean progress |")
     print("|---|---|---|---:|" + "---|" * len(seeds) + "---:|---:|")
-    for name, (rollout_list, evaluations) in results.items():
-        statuses = " / ".join(str(sum(r["status"] == s for r in rollout_list))
-                              for s in ("complete", "incomplete", "discarded"))
-        segments, frames = retained_counts(rollout_list)
-        lengths = [s["end"] - s["start"] for r in rollout_list for s in r["segments"] if s["accepted"]]
+    for name, (rollouts, evaluations) in rows.items():
+        segments, frames = retained_counts(rollouts)
+        lengths = [s["end"] - s["start"] for r in rollouts for s in r["segments"] if s["accepted"]]
         cells = " | ".join(_ci(e["success"]) for e in evaluations)
-        print(f"| {name} | {statuses} | {segments}, {frames:,} | {np.median(lengths) if lengths else 0:.0f} | "
-              f"{cells} | {np.mean([e['success']['mean'] for e in evaluations]):.2f} | "
+        print(f"| {name} | {_statuses(rollouts)} | {segments}, {frames:,} | "
+              f"{np.median(lengths) if lengths else 0:.0f} | {cells} | "
+              f"{np.mean([e['success']['mean'] for e in evaluations]):.2f} | "
               f"{np.mean([e['progress']['mean'] for e in evaluations]):.2f} |")
     return 0
 
