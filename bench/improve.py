@@ -61,9 +61,12 @@ def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, d
                                             "seeds": cfg.seeds("collect", rollouts, 0)}
 
 
-def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, skills_path: str | None = None):
+def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, skills_path: str | None = None,
+               robot=None, critic=None, skills=None):
     """The shooting loop of a run's checkpoints (``state.json`` phases) on ``env``, every component a local
-    object in place of its bus client (the same interfaces), the sim-truth judge reading ``env``."""
+    object in place of its bus client (the same interfaces), the sim-truth judge reading ``env``.
+
+    ``robot`` (a ``SimRobot`` on ``env``), ``critic`` and ``skills`` replace the run's own where given."""
     import torch
 
     from services.judge.backends.sim_truth import SimTruthJudge
@@ -71,11 +74,13 @@ def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, 
     from services.shooter.loop import ShootingLoop
     from services.sim.robot import SimRobot
 
-    torch.set_num_threads(1)  # as the model servers run (services.serving.server, torch_threads=1)
-    robot = SimRobot("r0", env)
+    # as the model servers run (services.serving.server, torch_threads=1); rollouts are chaotic, so another
+    # thread count's float rounding would change them
+    torch.set_num_threads(1)
+    robot = robot or SimRobot("r0", env)
     return ShootingLoop(robot, load_checkpoint(policy_path or phases["policy0"]["path"], kind="policy"),
-                        load_checkpoint(phases["value"]["path"], kind="value"),
-                        SkillLibrary(load_checkpoint(skills_path or phases["skills"]["path"], kind="skill")),
+                        critic or load_checkpoint(phases["value"]["path"], kind="value"),
+                        skills or SkillLibrary(load_checkpoint(skills_path or phases["skills"]["path"], kind="skill")),
                         SimTruthJudge(lambda _robot_id: robot.state()), params, emit,
                         env.task.instruction, [s.name for s in env.task.stages])
 

@@ -44,34 +44,23 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 ROBOT = "r0"
 
 
-class _TruthRobot:
-    """The sim robot, noting after each call which stages held in the state it returned."""
+class _StagesHeld:
+    """Which stages held in each of the robot's last few observations (a ``SimRobot`` observation sink)."""
 
-    def __init__(self, robot: Any):
-        self.robot, self.robot_id = robot, robot.robot_id
-        # id(observation.state) -> (that state, the predicates), for the last few results: the critic scores
-        # a skill chunk while the robot executes it, so the next result may already be in
+    def __init__(self, env: Any):
+        self.env = env
+        # id(observation.state) -> (that state, the predicates): the critic scores a skill chunk while the
+        # robot executes it, so the next observation may already be in
         self.noted: collections.OrderedDict[int, tuple[Any, list[bool]]] = collections.OrderedDict()
 
-    def stages_held(self, state: Any) -> list[bool] | None:
-        entry = self.noted.get(id(state))
-        return entry[1] if entry is not None and entry[0] is state else None
-
-    def _noted(self, result: Any) -> Any:
-        state = result.observation.state
-        self.noted[id(state)] = state, list(self.robot.env.monitor.predicates)
+    def __call__(self, observation: Any) -> None:
+        self.noted[id(observation.state)] = observation.state, list(self.env.monitor.predicates)
         while len(self.noted) > 8:
             self.noted.popitem(last=False)
-        return result
 
-    def reset(self, seed: int | None = None) -> Any:
-        return self._noted(self.robot.reset(seed))
-
-    def step(self, actions: Any, **kwargs: Any) -> Any:
-        return self._noted(self.robot.step(actions, **kwargs))
-
-    def state(self) -> dict[str, Any]:
-        return self.robot.state()
+    def of(self, state: Any) -> list[bool] | None:
+        entry = self.noted.get(id(state))
+        return entry[1] if entry is not None and entry[0] is state else None
 
 
 class _TruthAtHandback:
@@ -80,8 +69,8 @@ class _TruthAtHandback:
     So with c = 1-2 the judge verifies as soon as the stage is done, instead of after c checks of the value
     model (which on these runs rarely gives them, and the trial runs to its M actions)."""
 
-    def __init__(self, model: Any, robot: _TruthRobot):
-        self.model, self.robot = model, robot
+    def __init__(self, model: Any, stages_held: _StagesHeld):
+        self.model, self.stages_held = model, stages_held
         self.trial_stage: int | None = None
 
     def on_event(self, kind: str, data: dict[str, Any]) -> None:
@@ -93,7 +82,7 @@ class _TruthAtHandback:
     def value(self, obs: dict[str, Any], chunk: np.ndarray) -> float:
         if self.trial_stage is None:
             return self.model.value(obs, chunk)
-        held = self.robot.stages_held(obs["state"])
+        held = self.stages_held.of(obs["state"])
         if held is None:
             raise RuntimeError("a skill chunk was scored on an observation the robot did not return last")
         return 0.5 if held[self.trial_stage] else -0.5
@@ -107,43 +96,40 @@ def collect(state: dict[str, Any], round_index: int, policy_path: str, out: Path
     ``skills_kind``: ``learned`` (the run's library) or ``expert`` (:class:`sim.experts.oracle.ExpertSkills`);
     ``handback``: ``value`` (the run's value model checks the skill, c as the run) or ``truth``
     (:class:`_TruthAtHandback`, c = ``handback_c``)."""
-    import torch
     from tqdm import tqdm
 
+    from bench.improve import local_loop
     from services.improve.config import ImproveConfig
-    from services.judge.backends.sim_truth import SimTruthJudge
-    from services.learning import SkillLibrary, load_checkpoint
+    from services.learning import load_checkpoint
     from services.recorder.service import Recorder
-    from services.shooter.loop import ShootingLoop, ShootingParams
+    from services.shooter.loop import ShootingParams
     from services.sim.robot import SimRobot
     from shared.messages import EpisodeEvent
     from sim.env import Env
     from sim.experts.oracle import ExpertSkills
 
-    # as the model servers run: rollouts are chaotic, so a thread count's float rounding changes them
-    torch.set_num_threads(1)
     cfg = ImproveConfig(**{**state["config"], "out": str(out)})
-    phases = state["phases"]
-    policy = load_checkpoint(policy_path, kind="policy")
     env = Env(cfg.task, cameras=())
     recorder = Recorder(out, fps=int(round(1 / env.control_dt)), end_timeout_s=5.0)
-    robot = _TruthRobot(SimRobot(ROBOT, env, on_frame=recorder.handle))
-    experts = ExpertSkills(env, horizon=policy.config.horizon) if skills_kind == "expert" else None
-    skills = experts or SkillLibrary(load_checkpoint(phases["skills"]["path"], kind="skill"))
-    value = load_checkpoint(phases["value"]["path"], kind="value")
-    critic = _TruthAtHandback(value, robot) if handback == "truth" else value
+    stages_held = _StagesHeld(env)
+    robot = SimRobot(ROBOT, env, on_frame=recorder.handle, on_observation=stages_held)
+    horizon = load_checkpoint(policy_path, kind="policy").config.horizon
+    experts = ExpertSkills(env, horizon=horizon) if skills_kind == "expert" else None
+    critic = None
+    if handback == "truth":
+        critic = _TruthAtHandback(load_checkpoint(state["phases"]["value"]["path"], kind="value"), stages_held)
 
     def emit(kind: str, episode: int, step: int, data: dict[str, Any]) -> None:
         if kind == "skill_start" and experts is not None:
             experts.start_trial()
-        if isinstance(critic, _TruthAtHandback):
+        if critic is not None:
             critic.on_event(kind, data)
         recorder.handle(EpisodeEvent(robot_id=ROBOT, episode=episode, step=step, kind=kind, data=data))
 
     c = handback_c if handback == "truth" else cfg.consecutive_ok
     params = ShootingParams(consecutive_ok=c, complete_check_every=2, audit=True)
-    loop = ShootingLoop(robot, policy, critic, skills, SimTruthJudge(lambda _robot_id: robot.state()), params,
-                        emit, env.task.instruction, [s.name for s in env.task.stages])
+    loop = local_loop(env, state["phases"], params, emit, policy_path=policy_path, robot=robot, critic=critic,
+                      skills=experts)
     results = []
     try:
         for seed in tqdm(cfg.seeds("collect", rollouts, round_index), desc=f"{skills_kind} skills, {handback} "
@@ -208,15 +194,15 @@ def _first_update(state: dict[str, Any], args: argparse.Namespace, name: str, in
     """One row: round ``args.round`` collected (or the run's own), then its update once per training seed."""
     skills_kind, handback = ARMS[name]
     earlier = [state["rounds"][j]["collect"]["dataset"] for j in range(args.round)]
+    parent = _collecting_policy(state, args.round)
     if handback == "run":
         rollouts = state["rounds"][args.round]["collect"]["rollouts"]
         data = state["rounds"][args.round]["collect"]["dataset"]
     else:
         out = root / f"arm-{index}"
-        rollouts = collect(state, args.round, _collecting_policy(state, args.round), out / "datasets", args.rollouts,
-                           skills_kind, handback, args.handback_c)
+        rollouts = collect(state, args.round, parent, out / "datasets", args.rollouts, skills_kind, handback,
+                           args.handback_c)
         data = str(out / "datasets" / f"round-{args.round}" / ROBOT)
-    parent = _collecting_policy(state, args.round)
     return rollouts, [update_and_evaluate(state, parent, [*earlier, data], seed, root / "checkpoints")[1]
                       for seed in seeds]
 
