@@ -41,7 +41,6 @@ TINY = {"rounds": 1, "demos": 2, "skill_demos": 2, "labelled_rollouts": 3, "eval
 
 def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, dict]:
     """A tiny improve round on a launched stack: (the experiment's state, its config as a dict)."""
-    import dataclasses
 
     from services.improve.cli import RUN_ID, STACK, _stack_args
     from services.improve.config import ImproveConfig
@@ -57,8 +56,7 @@ def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, d
     finally:
         bus.close()
         stack.stop()
-    return state, dataclasses.asdict(cfg) | {"consecutive_ok": cfg.consecutive_ok,
-                                            "seeds": cfg.seeds("collect", rollouts, 0)}
+    return state, cfg
 
 
 def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, skills_path: str | None = None,
@@ -85,17 +83,16 @@ def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, 
                         env.task.instruction, [s.name for s in env.task.stages])
 
 
-def _in_process_rate(task: str, mode: str, state: dict, cfg: dict) -> tuple[float, dict[str, float]]:
+def _in_process_rate(task: str, mode: str, state: dict, cfg) -> tuple[float, dict[str, float]]:
     """The round's rollouts again, every component a local object: (executed actions per second, timings)."""
-    from services.shooter.loop import ShootingParams, total_timings
+    from services.shooter.loop import total_timings
     from sim.env import Env
 
     env = Env(task, cameras=() if mode == "state" else ("front", "wrist"))
-    params = ShootingParams(consecutive_ok=cfg["consecutive_ok"], complete_check_every=2, audit=True)
-    loop = local_loop(env, state["phases"], params, lambda *event: None)
+    loop = local_loop(env, state["phases"], cfg.shooting(), lambda *event: None)
     steps, summaries, started = 0, [], time.monotonic()
     try:
-        for seed in cfg["seeds"]:
+        for seed in cfg.seeds("collect", cfg.rollouts, 0):
             result = loop.run(seed)
             steps += result.steps
             summaries.append(result.summary())

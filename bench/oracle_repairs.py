@@ -102,7 +102,6 @@ def collect(state: dict[str, Any], round_index: int, policy_path: str, out: Path
     from services.improve.config import ImproveConfig
     from services.learning import load_checkpoint
     from services.recorder.service import Recorder
-    from services.shooter.loop import ShootingParams
     from services.sim.robot import SimRobot
     from shared.messages import EpisodeEvent
     from sim.env import Env
@@ -126,8 +125,7 @@ def collect(state: dict[str, Any], round_index: int, policy_path: str, out: Path
             critic.on_event(kind, data)
         recorder.handle(EpisodeEvent(robot_id=ROBOT, episode=episode, step=step, kind=kind, data=data))
 
-    c = handback_c if handback == "truth" else cfg.consecutive_ok
-    params = ShootingParams(consecutive_ok=c, complete_check_every=2, audit=True)
+    params = cfg.shooting(consecutive_ok=handback_c) if handback == "truth" else cfg.shooting()
     loop = local_loop(env, state["phases"], params, emit, policy_path=policy_path, robot=robot, critic=critic,
                       skills=experts)
     results = []

@@ -56,6 +56,7 @@ def _parse(argv: list[str]) -> tuple[ImproveConfig, argparse.Namespace]:
 
 def _stack_args(cfg: ImproveConfig) -> dict[str, list[str]]:
     cameras = "" if cfg.obs_mode == "state" else "front,wrist"
+    shooting = cfg.shooting()
     return {
         "sim": ["--task", cfg.task, "--cameras", cameras],
         "policy": ["--task", cfg.task],
@@ -63,8 +64,9 @@ def _stack_args(cfg: ImproveConfig) -> dict[str, list[str]]:
         "judge": ["--backend", cfg.judge],
         "recorder": ["--root", str(cfg.root / "datasets"), "--rerun", "file"],
         "trainer": ["--torch-threads", str(cfg.threads)],
-        "shooter": ["--task", cfg.task, "--consecutive-ok", str(cfg.consecutive_ok), "--audit",
-                    "--complete-check-every", "2"],
+        "shooter": ["--task", cfg.task, "--consecutive-ok", str(shooting.consecutive_ok),
+                    "--verify-every", str(shooting.verify_every), "--audit" if shooting.audit else "--no-audit",
+                    "--complete-check-every", str(shooting.complete_check_every)],
     }
 
 

@@ -6,6 +6,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+from services.shooter.loop import ShootingParams
 from shared.keys import check_segment
 from shared.service import option
 
@@ -24,6 +25,9 @@ TASK_DEFAULTS: dict[str, dict[str, int]] = {
 }
 # A round's update warms its learning rate up over this many steps (a fresh model: TrainConfig's default).
 UPDATE_WARMUP_STEPS = 50
+# The shooter asks the judge "complete?" every this many policy chunks: a rollout the policy has finished
+# ends there instead of idling to the time limit (its idle frames would be collected for nothing).
+COMPLETE_CHECK_EVERY = 2
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -52,6 +56,8 @@ class ImproveConfig:
     skill_hold_steps: int = option(24, "steps of the expert recorded after a skill demo's stage is done")
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
     rollouts: int = option(20, "shooting rollouts per round")
+    verify_every: int = option(0, "the shooter also asks the judge to verify every N skill actions of a trial "
+                                  "(0: only after c non-negative checks or M actions, as in the paper)")
     eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
     policy_steps: int = option(0, "training steps of the initial policy (0: the task's default, 8,000 on "
                                   "Stack-3, 3,000 elsewhere)")
@@ -92,6 +98,8 @@ class ImproveConfig:
                      "value_steps", "finetune_steps", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.verify_every < 0:
+            raise ValueError(f"verify_every must be >= 0, got {self.verify_every}")
         if self.skill_hold_steps < 0:
             raise ValueError(f"skill_hold_steps must be >= 0, got {self.skill_hold_steps}")
         if not 0 <= self.skill_action_noise < 0.1:
@@ -146,6 +154,13 @@ class ImproveConfig:
     def _task_default(self, name: str, otherwise: int) -> int:
         """What a setting left at 0 means for this task (``TASK_DEFAULTS``)."""
         return TASK_DEFAULTS.get(self.task, {}).get(name, otherwise)
+
+    def shooting(self, **overrides: Any) -> ShootingParams:
+        """The shooter's loop parameters in this run (``overrides`` replace fields): what ``skillshot improve``
+        starts its shooter with, and what a bench that runs the loop in-process uses."""
+        fields = {"consecutive_ok": self.consecutive_ok, "verify_every": self.verify_every,
+                  "complete_check_every": COMPLETE_CHECK_EVERY, "audit": True}
+        return ShootingParams(**{**fields, **overrides})
 
     @property
     def consecutive_ok(self) -> int:

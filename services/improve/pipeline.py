@@ -36,7 +36,7 @@ LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts 
 RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads"})
 # A run recorded before a setting existed ran with this value of it (what the code did then).
 SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
-                                                   "policy_masked_proprio": []}
+                                                   "policy_masked_proprio": [], "verify_every": 0}
 
 
 class SettingsMismatch(ValueError):

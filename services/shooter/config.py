@@ -23,6 +23,8 @@ class ShooterConfig(ServiceConfig):
     max_skill_actions: int = option(100, "M: most actions a skill may execute per trial")
     max_retries: int = option(3, "retries per rollout before it is discarded")
     complete_check_every: int = option(0, "ask the judge 'complete?' every N policy chunks (0: only at the end)")
+    verify_every: int = option(0, "also ask the judge to verify every N skill actions of a trial; a 'not yet' "
+                                  "lets the skill go on (0: only after c checks or M actions, as in the paper)")
     audit: bool = option(False, "record the sim's ground truth beside each judge decision (audits only)")
     model_timeout_s: float = option(10.0, "timeout of a policy / value / skill request")
     judge_timeout_s: float = option(300.0, "timeout of a judge request (a model judge may retry)")
@@ -40,4 +42,5 @@ class ShooterConfig(ServiceConfig):
         return ShootingParams(n_exec=self.n_exec, skill_exec=self.skill_exec, tau=self.tau,
                               consecutive_ok=self.consecutive_ok,
                               max_skill_actions=self.max_skill_actions, max_retries=self.max_retries,
-                              shoot=shoot, complete_check_every=self.complete_check_every, audit=self.audit)
+                              shoot=shoot, complete_check_every=self.complete_check_every,
+                              verify_every=self.verify_every, audit=self.audit)

@@ -4,7 +4,8 @@ The task policy acts; at every chunk boundary the critic scores the observation 
 proposed chunk. ``V < tau`` triggers a trial: the judge selects the stage needing repair
 (its designated skill), the skill takes control from the current state with the critic
 monitoring it (scoring each chunk while the robot executes it), and after ``consecutive_ok``
-non-negative checks or ``max_skill_actions`` executed actions the judge verifies the repair.
+non-negative checks or ``max_skill_actions`` executed actions the judge verifies the repair
+(with ``verify_every``, also every that many skill actions: a "not yet" lets the skill go on).
 Accepted: the policy resumes. Rejected: the same skill retries from where it is; more than
 ``max_retries`` retries discard the rollout.
 When the rollout ends (time limit, or an early completion check) the judge decides whether the
@@ -58,6 +59,11 @@ class ShootingParams:
     max_retries: int = 3  # retries per rollout before it is discarded
     shoot: bool = True  # False: the policy alone (plain rollouts, evaluation)
     complete_check_every: int = 0  # ask the judge "complete?" every N policy chunks (0: only at the end)
+    # Also ask the judge to verify every N skill actions of a trial (0: only after c checks or M actions). A
+    # "not yet" is no rejection: the skill goes on. The value model's checks of a skill were non-negative only
+    # 23-33 % of the time, so c = 8 in a row rarely came, the trial ran to M and its retained frames carried
+    # the skill idling past its stage (bench/oracle_repairs.py); this hands back once the stage is seen done.
+    verify_every: int = 0
     # Record the sim's ground truth beside each judge decision (for the audit only: no decision reads it).
     audit: bool = False
 
@@ -65,8 +71,8 @@ class ShootingParams:
         for name in ("n_exec", "skill_exec", "consecutive_ok", "max_skill_actions"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.max_retries < 0 or self.complete_check_every < 0:
-            raise ValueError("max_retries and complete_check_every must be >= 0")
+        if self.max_retries < 0 or self.complete_check_every < 0 or self.verify_every < 0:
+            raise ValueError("max_retries, complete_check_every and verify_every must be >= 0")
 
 
 @dataclasses.dataclass
@@ -264,12 +270,14 @@ class ShootingLoop:
                 segment = Segment(index=len(ro.segments), skill=skill, stage=stage, start=ro.step)
                 ro.segments.append(segment)
                 self._event("skill_start", ro, segment=segment.index, skill=skill, stage=stage)
-                checks = self._run_skill(ro, monitor, segment, skill)
+                checks, not_yet, verdict = self._run_skill(ro, monitor, segment, skill)
                 segment.end = ro.step
-                verdict = self._ask("verify", ro, stage=stage, skill=skill)
+                if verdict is None:
+                    verdict = self._ask("verify", ro, stage=stage, skill=skill)
                 segment.accepted = bool(verdict.answer)
                 self._event("verify", ro, segment=segment.index, accepted=segment.accepted, skill=skill, stage=stage,
-                            reason=verdict.reason, safe_default=verdict.safe_default, checks=checks)
+                            reason=verdict.reason, safe_default=verdict.safe_default, checks=checks,
+                            **({"not_yet": not_yet} if p.verify_every else {}))
                 if segment.accepted:
                     self._event("handback", ro, segment=segment.index)
                     return
@@ -279,10 +287,12 @@ class ShootingLoop:
                 self._event("retry", ro, segment=segment.index, retries=ro.retries)
 
     def _run_skill(self, ro: _Rollout, monitor: ThreadPoolExecutor, segment: Segment,
-                   skill: str) -> list[list[float]]:
-        """One trial: skill chunks until ``consecutive_ok`` non-negative checks, the budget, or the time limit."""
+                   skill: str) -> tuple[list[list[float]], list[int], JudgeVerdict | None]:
+        """One trial: skill chunks until ``consecutive_ok`` non-negative checks, the budget, the time limit or
+        (with ``verify_every``) the judge seeing the stage done. Returns the critic's checks, the steps at which
+        the judge said "not yet", and its accepting verdict if it ended the trial."""
         p = self.params
-        executed, ok_streak, checks = 0, 0, []
+        executed, ok_streak, checks, not_yet = 0, 0, [], []
         while executed < p.max_skill_actions and not ro.done:
             obs = self._obs(ro.obs)
             with ro.timed("skills"):
@@ -293,7 +303,13 @@ class ShootingLoop:
             value = check.result()
             checks.append([start, ro.step - start, float(value)])
             ok_streak = ok_streak + 1 if value >= p.tau else 0
+            due = p.verify_every and (executed + n) // p.verify_every > executed // p.verify_every
             executed += n
-            if ok_streak >= p.consecutive_ok:
-                break
-        return checks
+            if ok_streak >= p.consecutive_ok or executed >= p.max_skill_actions or ro.done:
+                break  # the verification after the trial follows
+            if due:
+                verdict = self._ask("verify", ro, stage=segment.stage, skill=skill)
+                if verdict.answer:
+                    return checks, not_yet, verdict
+                not_yet.append(ro.step)
+        return checks, not_yet, None

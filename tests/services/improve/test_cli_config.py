@@ -90,3 +90,16 @@ def test_expert_demos_use_the_run_cores_only_when_there_are_episodes_enough():
     assert _workers(400, 2) == 2
     assert _workers(2 * EPISODES_PER_WORKER - 1, 2) == 1  # a second process would not pay for its start
     assert _workers(6, 2) == 1 and _workers(400, 1) == 1
+
+
+@pytest.mark.parametrize("argv", [["--task", "drawer"], ["--task", "coffee", "--verify-every", "8"]])
+def test_the_shooter_started_by_improve_runs_the_loop_the_run_records(argv):
+    # the stack's shooter gets its loop parameters as flags; the in-process benches use cfg.shooting()
+    from services.improve.cli import _stack_args
+    from services.shooter.config import ShooterConfig
+    from shared.service import parse_config
+
+    cfg, _ = _parse(argv)
+    shooter = parse_config(ShooterConfig, _stack_args(cfg)["shooter"], "shooter", env={})
+    assert shooter.params() == cfg.shooting()
+    assert cfg.shooting().verify_every == cfg.verify_every and cfg.shooting().consecutive_ok == cfg.consecutive_ok

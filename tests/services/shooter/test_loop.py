@@ -159,6 +159,31 @@ def test_rejected_trial_retries_the_same_skill(robot):
     assert all(r.stage == 0 and r.skill == "pick_red" for r in verifies)
 
 
+def test_verify_every_hands_back_when_the_judge_sees_the_stage_done(robot):
+    # the critic never allows c = 8 in a row; the judge says "not yet" at 8 skill actions, "done" at 16
+    judge = ScriptedJudge(verify=[False, True])
+    loop, events = make_loop(robot, ScriptedCritic([-0.4] + [-0.1] * 4), judge, verify_every=8, skill_exec=4)
+    result = loop.run(seed=0)
+    (segment,) = result.segments
+    assert (segment.start, segment.end, segment.accepted) == (0, 16, True)
+    assert result.retries == 0 and "retry" not in kinds(events)
+    (verify,) = [data for kind, _, data in events if kind == "verify"]
+    assert verify["accepted"] and verify["not_yet"] == [8] and len(verify["checks"]) == 4
+    assert [r.question for r in judge.requests].count("verify") == 2
+
+
+def test_verify_every_still_verifies_at_the_budget(robot):
+    # "not yet" at every probe: the trial runs to M and the final verification's rejection is a retry
+    judge = ScriptedJudge(verify=[False] * 4 + [False, True])
+    loop, events = make_loop(robot, ScriptedCritic([-0.4] + [-0.1] * 12), judge, verify_every=8, max_skill_actions=40)
+    result = loop.run(seed=0)
+    first, second = result.segments[:2]
+    assert (first.end - first.start, first.accepted) == (40, False)
+    assert result.retries == 1 and second.accepted and second.end - second.start == 8
+    first_verify = next(data for kind, _, data in events if kind == "verify")
+    assert first_verify["not_yet"] == [8, 16, 24, 32]
+
+
 def test_retry_budget_exhausted_discards_the_rollout(robot):
     loop, events = make_loop(robot, ScriptedCritic([-0.4]), ScriptedJudge(verify=[False] * 10), consecutive_ok=1,
                              max_retries=3)
