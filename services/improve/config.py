@@ -56,7 +56,7 @@ class ImproveConfig:
     skill_hold_steps: int = option(24, "steps of the expert recorded after a skill demo's stage is done")
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
     rollouts: int = option(20, "shooting rollouts per round")
-    # Drawer, 2 seeds x 4 rounds paired against 0: 8 gave progress 0.33 against 0.21 and success 0.12 against 0.03;
+    # Drawer, 3 seeds x 4 rounds paired against 0: 8 gave progress 0.34 against 0.20 and success 0.13 against 0.03;
     # Stack-3: no clear change, more rollouts discarded (docs/results/README.md). 0 keeps the paper's protocol.
     verify_every: int = option(0, "the shooter also asks the judge to verify every N skill actions of a trial "
                                   "(0: only after c non-negative checks or M actions, as in the paper)")
