@@ -28,6 +28,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from services.improve.config import ImproveConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -39,9 +43,8 @@ TINY = {"rounds": 1, "demos": 2, "skill_demos": 2, "labelled_rollouts": 3, "eval
         "threads": 1}
 
 
-def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, dict]:
-    """A tiny improve round on a launched stack: (the experiment's state, its config as a dict)."""
-
+def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, ImproveConfig]:
+    """A tiny improve round on a launched stack: (the experiment's state, its config)."""
     from services.improve.cli import RUN_ID, STACK, _stack_args
     from services.improve.config import ImproveConfig
     from services.improve.pipeline import Experiment
@@ -83,7 +86,7 @@ def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, 
                         env.task.instruction, [s.name for s in env.task.stages])
 
 
-def _in_process_rate(task: str, mode: str, state: dict, cfg) -> tuple[float, dict[str, float]]:
+def _in_process_rate(task: str, mode: str, state: dict, cfg: ImproveConfig) -> tuple[float, dict[str, float]]:
     """The round's rollouts again, every component a local object: (executed actions per second, timings)."""
     from services.shooter.loop import total_timings
     from sim.env import Env
