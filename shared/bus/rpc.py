@@ -41,9 +41,10 @@ REQUEST_SUFFIX = "_req"
 REPLY_SUFFIX = "_rep"
 CLIENT_ID_BYTES = 16
 LIVENESS_POLL_S = 0.05  # while waiting for a reply, how often to check the deadline and the server
-RECENT_CALLS = 8  # a caller spins first while the fastest of this many recent replies came back fast:
-FAST_REPLY_S = 0.00045  # faster than this (a model call takes milliseconds: it blocks at once)
-SPIN_S = 0.002  # and for this long at most
+RECENT_CALLS = 8  # a caller expects its reply as soon as the fastest of this many recent ones came back:
+FAST_REPLY_S = 0.00045  # sooner than this: it spins from the start
+SPIN_LEAD_S = 0.0006  # later (a model call): it blocks until this long before then, and spins from there
+SPIN_S = 0.002  # for this long at most
 MAX_REPLY_PUBLISHERS = 256  # per served key: one per client that used the stream transport
 
 
@@ -118,18 +119,21 @@ class _Inbox:
     """Where a caller's replies land: Zenoh's receive thread puts them in a queue the caller waits on.
 
     The reply callback runs on Zenoh's own receive thread (``indirect=False``: no hand-off to a
-    Python thread of zenoh-python's) and only enqueues. A caller whose server answers fast polls the
-    queue yielding the CPU for up to ``SPIN_S`` first (a spinning CPU takes its reply without a wake-up);
-    then, and from the start for a slow server (a model call), it blocks on the queue: it wakes the
-    moment the reply arrives and burns no CPU the server may need, and it still wakes every
-    ``LIVENESS_POLL_S`` to check its deadline and its server (a signal handler runs then too).
+    Python thread of zenoh-python's) and only enqueues. A caller polls the queue yielding the CPU
+    for up to ``SPIN_S`` around the time its reply is due (a spinning CPU takes its reply without a
+    wake-up): from the start when its server answers fast; for a slow server (a model call) it
+    blocks on the queue until ``SPIN_LEAD_S`` before the fastest recent reply came, burning no CPU
+    the server needs meanwhile. Otherwise it blocks: it wakes the moment the reply arrives, and
+    every ``LIVENESS_POLL_S`` to check its deadline and its server (a signal handler runs then too).
 
     It replaced sleep-polling (0.2 ms sleeps after the spin, and sleeping through the known part of a
     slow call). On a 2-core VM where waking the other vCPU took ~0.1 ms (a pipe ping-pong: 7 us on one
     CPU, 86-195 us across), the old code and blocking alone alternated three times: ``bench/bus.py``'s
     stream call p50 0.45-2.47 -> 0.68-0.73 ms, p99 8.8-15 -> 2.9-4.2; a sim's lock-step step p50
     7.3-9.1 -> 4.3-5.1 ms. Once the host was quiet (46-57 us across), blocking alone lost to the spin on
-    fast calls (0.33 against 0.22 ms), hence the spin first.
+    fast calls (0.33 against 0.22 ms), hence the spin first. Blocking through the known part of a
+    policy call and spinning at its end took the ms ``bench/learning.py``'s one client adds to the
+    server's model time from 0.49-0.72 to 0.39-0.41 (three alternations, one day).
     """
 
     FINAL = object()  # a finalised query: no more replies will come
@@ -142,9 +146,17 @@ class _Inbox:
         drop = (lambda: self._queue.put(self.FINAL)) if final else None
         return zenoh.handlers.Callback(self._queue.put, drop, indirect=False)
 
-    def get(self, until: float, spin_until: float = 0.0) -> Any:
+    def get(self, until: float, spin: tuple[float, float] = (0.0, 0.0)) -> Any:
         """The next delivery, or None once ``LIVENESS_POLL_S`` (or the time left to ``until``) passes."""
-        while time.monotonic() < spin_until:
+        spin_from, spin_until = spin
+        now = time.monotonic()
+        if now < spin_from:
+            try:
+                return self._queue.get(timeout=min(spin_from - now, LIVENESS_POLL_S, max(0.0, until - now)))
+            except queue.Empty:
+                if time.monotonic() < spin_from:
+                    return None  # a liveliness check is due first
+        while spin_from <= time.monotonic() < spin_until:
             try:
                 return self._queue.get_nowait()
             except queue.Empty:
@@ -156,14 +168,19 @@ class _Inbox:
 
 
 class _SpinPlan:
-    """Whether a caller spins before it blocks: only while its recent replies came back fast."""
+    """When a caller spins, from how fast its recent replies came back: (from, until), monotonic s."""
 
     def __init__(self) -> None:
         self._recent: deque[float] = deque(maxlen=RECENT_CALLS)
 
-    def spin_until(self, started: float) -> float:
-        fast = not self._recent or min(self._recent) < FAST_REPLY_S
-        return started + SPIN_S if fast else 0.0
+    def spin(self, started: float) -> tuple[float, float]:
+        if not self._recent:
+            return started, started + SPIN_S
+        expected = min(self._recent)
+        if expected < FAST_REPLY_S:
+            return started, started + SPIN_S
+        spin_from = started + expected - SPIN_LEAD_S
+        return spin_from, spin_from + SPIN_S
 
     def replied(self, elapsed: float) -> None:
         self._recent.append(elapsed)
@@ -216,11 +233,11 @@ class QueryClient(Client[R]):
         payload = encode(request)
         inbox = _Inbox()
         started = time.monotonic()
-        spin_until = self._plan.spin_until(started)
+        spin = self._plan.spin(started)
         # Zenoh finalises every query by its own timeout; the margin only guards against a lost finalisation.
         until = started + self.timeout + LIVENESS_POLL_S
         self._querier.get(payload=payload, handler=inbox.handler(final=True))
-        while (reply := inbox.get(until, spin_until)) is not _Inbox.FINAL:
+        while (reply := inbox.get(until, spin)) is not _Inbox.FINAL:
             if reply is None:
                 if time.monotonic() >= until:
                     break
@@ -284,9 +301,9 @@ class StreamClient(Client[R]):
             started = time.monotonic()
             deadline, next_check = started + self.timeout, started + LIVENESS_POLL_S
             self._publisher.put(encode(request), attachment=self._client_id + correlation)
-            spin_until = self._plan.spin_until(started)
+            spin = self._plan.spin(started)
             while True:
-                reply = self._inbox.get(min(deadline, next_check), spin_until)
+                reply = self._inbox.get(min(deadline, next_check), spin)
                 if reply is not None:
                     if reply.attachment is not None and reply.attachment.to_bytes() == correlation:
                         self._plan.replied(time.monotonic() - started)
