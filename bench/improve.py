@@ -95,7 +95,7 @@ def _in_process_rate(task: str, mode: str, state: dict, cfg: ImproveConfig) -> t
     loop = local_loop(env, state["phases"], cfg.shooting(), lambda *event: None)
     steps, summaries, started = 0, [], time.monotonic()
     try:
-        for seed in cfg.seeds("collect", cfg.rollouts, 0):
+        for seed in cfg.seeds("collect", cfg.n_rollouts, 0):
             result = loop.run(seed)
             steps += result.steps
             summaries.append(result.summary())

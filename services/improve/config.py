@@ -19,9 +19,13 @@ from shared.service import option
 # 0.56 (success / progress, 20 seeds); means over 3 training seeds, 30 seeds: 3,000 0.06 / 0.35, 8,000 0.19 / 0.50,
 # 12,000 0.13 / 0.55 (docs/results/README.md). 8,000 (~2 min here) keeps the default run within 20 min: 12.7 min
 # on a quiet machine (docs/results/stack3-8k-default; 12,000: 16.1 min, and 21.5 without the fused optimiser).
+# Drawer's loop: 80 shooting rollouts per round (the paper collects 21-81 per task) with the judge also asked
+# every 8 skill actions. First update, 3 training seeds, paired on the same initial models (docs/results):
+# 20 rollouts 0.15 (verify after c checks or M actions only, as in the paper: 0.03), 40 0.22 (0.10), 80 0.27
+# (0.07). Stack-3 with 80: 0.17 -> 0.20 -> 0.20 -> 0.17 -> 0.23, no gain over 20 for 4x the collection time.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
-    "drawer": {"demos": 10, "eval_episodes": 20},
+    "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 8},
 }
 # A round's update warms its learning rate up over this many steps (a fresh model: TrainConfig's default).
 UPDATE_WARMUP_STEPS = 50
@@ -55,11 +59,12 @@ class ImproveConfig:
     # finished its lift (services/learning/README.md).
     skill_hold_steps: int = option(24, "steps of the expert recorded after a skill demo's stage is done")
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
-    rollouts: int = option(20, "shooting rollouts per round")
-    # Drawer, 3 seeds x 4 rounds paired against 0: 8 gave progress 0.34 against 0.20 and success 0.13 against 0.03;
-    # Stack-3: no clear change, more rollouts discarded (docs/results/README.md). 0 keeps the paper's protocol.
-    verify_every: int = option(0, "the shooter also asks the judge to verify every N skill actions of a trial "
-                                  "(0: only after c non-negative checks or M actions, as in the paper)")
+    rollouts: int = option(0, "shooting rollouts per round (0: the task's default, 80 on Drawer, 20 elsewhere)")
+    # Drawer, 3 seeds x 4 rounds of 20 rollouts paired against 0: 8 gave progress 0.34 against 0.20 and success
+    # 0.13 against 0.03; Stack-3: no clear change, more rollouts discarded (docs/results/README.md).
+    verify_every: int = option(-1, "the shooter also asks the judge to verify every N skill actions of a trial "
+                                   "(-1: the task's default, 8 on Drawer, 0 elsewhere; 0: only after c "
+                                   "non-negative checks or M actions, as in the paper)")
     eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
     policy_steps: int = option(0, "training steps of the initial policy (0: the task's default, 8,000 on "
                                   "Stack-3, 3,000 elsewhere)")
@@ -96,20 +101,20 @@ class ImproveConfig:
         if self.task not in TASKS:
             raise ValueError(f"unknown task {self.task!r}; registered: {sorted(TASKS)}")
         check_segment(self.task, "task")
-        for name in ("rounds", "skill_demos", "labelled_rollouts", "rollouts", "skill_steps",
+        for name in ("rounds", "skill_demos", "labelled_rollouts", "skill_steps",
                      "value_steps", "finetune_steps", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.verify_every < 0:
-            raise ValueError(f"verify_every must be >= 0, got {self.verify_every}")
+        if self.verify_every < -1:
+            raise ValueError(f"verify_every must be >= 0, or -1 for the task's default, got {self.verify_every}")
         if self.skill_hold_steps < 0:
             raise ValueError(f"skill_hold_steps must be >= 0, got {self.skill_hold_steps}")
         if not 0 <= self.skill_action_noise < 0.1:
             raise ValueError(f"skill_action_noise must be in [0, 0.1) m, got {self.skill_action_noise}")
         if not self.finetune_lr > 0:
             raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
-        if self.demos < 0 or self.eval_episodes < 0 or self.policy_steps < 0:
-            raise ValueError("demos, eval_episodes and policy_steps must be >= 0 (0 = the task's default)")
+        if self.demos < 0 or self.eval_episodes < 0 or self.policy_steps < 0 or self.rollouts < 0:
+            raise ValueError("demos, eval_episodes, policy_steps and rollouts must be >= 0 (0 = the task's default)")
         from sim.spec import PROPRIO_NAMES
 
         for name in ("skill_masked_proprio", "policy_masked_proprio"):
@@ -143,11 +148,20 @@ class ImproveConfig:
         """The settings a run directory keeps (``state.json``): a task default is kept as what it resolved
         to, so a resume under a later default is told that it differs."""
         settings = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
-        return {**settings, "policy_steps": self.n_policy_steps}  # lists: as state.json gives them back
+        return {**settings, "policy_steps": self.n_policy_steps, "rollouts": self.n_rollouts,
+                "verify_every": self.n_verify_every}  # lists: as state.json gives them back
 
     @property
     def n_policy_steps(self) -> int:
         return self.policy_steps or self._task_default("policy_steps", 3000)
+
+    @property
+    def n_rollouts(self) -> int:
+        return self.rollouts or self._task_default("rollouts", 20)
+
+    @property
+    def n_verify_every(self) -> int:
+        return self._task_default("verify_every", 0) if self.verify_every == -1 else self.verify_every
 
     @property
     def n_eval(self) -> int:
@@ -160,7 +174,7 @@ class ImproveConfig:
     def shooting(self, **overrides: Any) -> ShootingParams:
         """The shooter's loop parameters in this run (``overrides`` replace fields): what ``skillshot improve``
         starts its shooter with, and what a bench that runs the loop in-process uses."""
-        fields = {"consecutive_ok": self.consecutive_ok, "verify_every": self.verify_every,
+        fields = {"consecutive_ok": self.consecutive_ok, "verify_every": self.n_verify_every,
                   "complete_check_every": COMPLETE_CHECK_EVERY, "audit": True}
         return ShootingParams(**{**fields, **overrides})
 

@@ -220,7 +220,7 @@ class Experiment:
 
     def _round(self, k: int, current: dict[str, Any]) -> dict[str, Any]:
         cfg = self.cfg
-        seeds = cfg.seeds("collect", cfg.rollouts, k)
+        seeds = cfg.seeds("collect", cfg.n_rollouts, k)
         if self._round_dir(k).exists():
             self.say(f"[round {k}] discarding the partial data of an interrupted run")
             shutil.rmtree(self._round_dir(k))

@@ -26,6 +26,13 @@ def of_episodes(rate: float | None, episodes: int | None) -> str:
     return f"{format_rate(rate)} ({round(rate * episodes)} of {episodes})"
 
 
+def _verify_rule(config: dict[str, Any]) -> str:
+    """When the judge verifies a skill trial, if not only by the paper's rule (a run recorded before the
+    setting existed ran by that rule)."""
+    every = config.get("verify_every", 0)
+    return f", also asked to verify every {every} skill actions of a trial" if every else ""
+
+
 def retained_counts(rollouts: list[dict[str, Any]]) -> tuple[int, int]:
     """(segments, frames) kept as R_k: accepted repairs of rollouts the judge confirmed complete."""
     segments = [s for r in rollouts if r["status"] == "complete" for s in r["segments"] if s["accepted"]]
@@ -118,8 +125,8 @@ def _markdown(results: dict[str, Any], config: dict[str, Any]) -> str:
         + (" (object poses as policy input: a robomimic-style stand-in for perception)."
            if config["obs_mode"] == "state" else "."),
         f"{config['n_demos']} expert demos in D_0, {config['rollouts']} shooting rollouts per round, "
-        f"judge `{config['judge']}`. Unaided evaluation: the task policy alone on {n} fixed seeds disjoint from "
-        "demonstration and collection seeds; 95 % bootstrap confidence intervals.",
+        f"judge `{config['judge']}`{_verify_rule(config)}. Unaided evaluation: the task policy alone on {n} fixed "
+        "seeds disjoint from demonstration and collection seeds; 95 % bootstrap confidence intervals.",
         "",
         "| round | unaided success | temporal progress | rollouts (complete / incomplete / discarded / infra) "
         "| repairs retained (segments, frames) | collect / update / eval s |",

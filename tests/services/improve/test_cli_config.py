@@ -102,4 +102,23 @@ def test_the_shooter_started_by_improve_runs_the_loop_the_run_records(argv):
     cfg, _ = _parse(argv)
     shooter = parse_config(ShooterConfig, _stack_args(cfg)["shooter"], "shooter", env={})
     assert shooter.params() == cfg.shooting()
-    assert cfg.shooting().verify_every == cfg.verify_every and cfg.shooting().consecutive_ok == cfg.consecutive_ok
+    assert cfg.shooting().verify_every == cfg.n_verify_every and cfg.shooting().consecutive_ok == cfg.consecutive_ok
+
+
+@pytest.mark.parametrize(("argv", "rollouts", "verify_every"), [
+    (["--task", "drawer"], 80, 8),  # Drawer's measured loop
+    (["--task", "stack3"], 20, 0),  # the paper's verify rule
+    (["--task", "drawer", "--verify-every", "0", "--rollouts", "21"], 21, 0),  # a flag beats the task's default
+    (["--task", "coffee", "--verify-every", "4"], 20, 4),
+])
+def test_rollouts_and_the_verify_rule_default_per_task_and_are_recorded_as_resolved(argv, rollouts, verify_every):
+    cfg, _ = _parse(argv)
+    assert (cfg.n_rollouts, cfg.shooting().verify_every) == (rollouts, verify_every)
+    assert (cfg.recorded()["rollouts"], cfg.recorded()["verify_every"]) == (rollouts, verify_every)
+
+
+def test_a_verify_rule_below_the_task_default_sentinel_is_refused():
+    from services.improve.config import ImproveConfig
+
+    with pytest.raises(ValueError, match="verify_every"):
+        ImproveConfig(task="drawer", verify_every=-2)
