@@ -21,8 +21,9 @@ from shared.service import option
 # on a quiet machine (docs/results/stack3-8k-default; 12,000: 16.1 min, and 21.5 without the fused optimiser).
 # Drawer's loop: 80 shooting rollouts per round (the paper collects 21-81 per task) with the judge also asked
 # every 8 skill actions. First update, 3 training seeds, paired on the same initial models (docs/results):
-# 20 rollouts 0.15 (verify after c checks or M actions only, as in the paper: 0.03), 40 0.22 (0.10), 80 0.27
-# (0.07). Stack-3 with 80: 0.17 -> 0.20 -> 0.20 -> 0.17 -> 0.23, no gain over 20 for 4x the collection time.
+# mean success 0.13 from 20 rollouts (verifying only after c checks or M actions, as in the paper: 0.00), 0.22
+# from 40 (0.10), 0.27 from 80 (0.07). Stack-3 with 80 and 8: 0.17 -> 0.20 -> 0.20 -> 0.17 -> 0.23, no gain over 20
+# for 3x the collection time, so it keeps the paper's rule and 20.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
     "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 8},
