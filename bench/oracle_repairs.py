@@ -107,7 +107,7 @@ def collect(state: dict[str, Any], round_index: int, policy_path: str, out: Path
     from sim.env import Env
     from sim.experts.oracle import ExpertSkills
 
-    cfg = ImproveConfig(**{**state["config"], "out": str(out)})
+    cfg = ImproveConfig.from_recorded(state["config"], out=str(out))
     env = Env(cfg.task, cameras=())
     recorder = Recorder(out, fps=int(round(1 / env.control_dt)), end_timeout_s=5.0)
     stages_held = _StagesHeld(env)
@@ -156,7 +156,7 @@ def update_and_evaluate(state: dict[str, Any], parent: str, repairs: list[str], 
     from services.trainer.jobs import TrainJob, run
     from sim.env import Env
 
-    cfg = ImproveConfig(**state["config"])
+    cfg = ImproveConfig.from_recorded(state["config"])
     phases = state["phases"]
     parts = (DataPart(phases["demos"]["path"]), *(DataPart(path, take="repairs") for path in repairs))
     job = TrainJob(kind="policy", data=parts, out=str(out), parent=parent,

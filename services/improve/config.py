@@ -33,6 +33,9 @@ UPDATE_WARMUP_STEPS = 50
 # The shooter asks the judge "complete?" every this many policy chunks: a rollout the policy has finished
 # ends there instead of idling to the time limit (its idle frames would be collected for nothing).
 COMPLETE_CHECK_EVERY = 2
+# A run recorded before a setting existed ran with this value of it (what the code did then).
+SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
+                                                   "policy_masked_proprio": [], "verify_every": 0}
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -124,6 +127,12 @@ class ImproveConfig:
                 raise ValueError(f"{name}: unknown proprio features {unknown}; known: {list(PROPRIO_NAMES)}")
         if self.obs_mode not in ("state", "rgb", "rgb+state"):
             raise ValueError(f"obs_mode {self.obs_mode!r} must be state, rgb or rgb+state")
+
+    @classmethod
+    def from_recorded(cls, recorded: dict[str, Any], **changes: Any) -> ImproveConfig:
+        """The config a run directory's ``state.json`` recorded (``changes`` replace fields), a setting the
+        run predates taken as the code ran then, not as today's default."""
+        return cls(**{**SETTINGS_BEFORE_THEY_EXISTED, **recorded, **changes})
 
     def policy_model(self) -> dict[str, Any]:
         """Model-config fields of the task policy's training job (the trainer adds the data's dimensions)."""

@@ -22,7 +22,7 @@ from typing import Any
 from tqdm import tqdm
 
 from services.improve import initial
-from services.improve.config import ImproveConfig
+from services.improve.config import SETTINGS_BEFORE_THEY_EXISTED, ImproveConfig
 from services.trainer.data import DataPart
 from services.trainer.jobs import TrainJob
 from shared.bus import Bus
@@ -34,9 +34,6 @@ LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts 
 
 # Settings a resumed run may change: they do not alter what the finished phases produced.
 RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads"})
-# A run recorded before a setting existed ran with this value of it (what the code did then).
-SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
-                                                   "policy_masked_proprio": [], "verify_every": 0}
 
 
 class SettingsMismatch(ValueError):
