@@ -174,9 +174,7 @@ class _SpinPlan:
         self._recent: deque[float] = deque(maxlen=RECENT_CALLS)
 
     def spin(self, started: float) -> tuple[float, float]:
-        if not self._recent:
-            return started, started + SPIN_S
-        expected = min(self._recent)
+        expected = min(self._recent, default=0.0)  # a new caller: as if its server answered fast
         if expected < FAST_REPLY_S:
             return started, started + SPIN_S
         spin_from = started + expected - SPIN_LEAD_S
