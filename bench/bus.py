@@ -26,6 +26,7 @@ import timeit
 import numpy as np
 
 from shared.bus import Bus, BusConfig
+from shared.errors import StreamOverflow
 from shared.messages import (
     ActionChunk,
     Command,
@@ -41,6 +42,7 @@ RUN_ID = "bench-bus"
 REPLY_ACTIONS = np.zeros((16, 7), np.float32)
 FRAME_POOL = 256  # distinct camera frames a stream cycles through
 END_STEP = 10**6  # the step of the frame that closes a zenoh stream window
+STREAM_QUEUE = 8192  # the every-frame subscription's queue: a window's backlog must fit in it
 
 
 def make_request() -> PolicyRequest:
@@ -188,16 +190,21 @@ def cpu_seconds(*pids: int) -> float:
 
 
 def zenoh_every_frame_window(config: BusConfig, server_pid: int, seconds: float) -> tuple[float, float]:
-    """One window with a callback subscriber that decodes every frame on Zenoh's thread:
-    (frames/s, CPU seconds per frame of sender and receiver processes together)."""
+    """One window with a queue subscription whose consumer decodes every frame, as a recorder
+    takes a lossless stream: (frames/s, CPU seconds per frame of sender and receiver processes
+    together). NaN frames/s if the queue overflowed (the consumer fell behind: frames lost)."""
     stamps: list[float] = []
     with Bus(config, RUN_ID) as bus:
-        bus.on_message(bus.keys.obs("cam-lossless"), Observation, lambda _frame: stamps.append(time.perf_counter()))
+        sub = bus.subscribe(bus.keys.obs("cam-lossless"), Observation, mode="queue", capacity=STREAM_QUEUE)
         time.sleep(0.3)
         cpu = cpu_seconds(os.getpid(), server_pid)
         bus.client(bus.keys.service_op("bench", "0", "stream"), Reply, "bench").call(
             Command(name="stream", args={"seconds": seconds, "publisher": "lossless"}))
-        time.sleep(seconds + 0.3)
+        try:
+            while sub.recv(timeout=2.0).step != END_STEP:
+                stamps.append(time.perf_counter())
+        except StreamOverflow:
+            return float("nan"), float("nan")
         cpu = cpu_seconds(os.getpid(), server_pid) - cpu
     if len(stamps) < 2:
         return 0.0, float("nan")
@@ -315,7 +322,7 @@ def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
           f"{rounds} interleaved rounds x {stream_seconds:g} s (median [min-max] frames/s decoded)\n")
     print("| transport | frames/s | ratio to websocket | CPU us / frame, both processes |")
     print("|---|---:|---:|---:|")
-    for name, key in (("zenoh, every frame (lossless publisher, callback decodes each)", "every"),
+    for name, key in (("zenoh, every frame (lossless publisher, queue subscription, consumer decodes each)", "every"),
                       ("websocket (every frame)", "websocket"),
                       ("zenoh, latest-only (drop publisher, ring of 1, decode on take)", "latest")):
         fps = stream[key]

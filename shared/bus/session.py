@@ -55,8 +55,11 @@ class Subscription:
     one: Zenoh's receive thread never takes the GIL for a frame, a frame replaced before it is
     taken is never decoded, and :meth:`recv` decodes only the one it returns.
     ``mode="queue"`` keeps every sample in a bounded queue; if it fills, the next :meth:`recv`
-    raises :class:`StreamOverflow` (samples were lost and the consumer must know).
-    Malformed samples are logged and counted (in latest mode: those taken), never delivered.
+    raises :class:`StreamOverflow` (samples were lost and the consumer must know). Samples
+    wait there undecoded too: Zenoh's receive thread holds the GIL only to append one, and
+    the consumer decodes while Zenoh receives the next (about 1.3x the frames/s of decoding
+    on Zenoh's thread, ``bench/bus.py``).
+    Malformed samples are logged and counted when taken, never delivered.
     """
 
     def __init__(self, key: str, message_type: type[M], mode: str, capacity: int):
@@ -65,7 +68,7 @@ class Subscription:
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         self.key, self.message_type, self.mode, self.capacity = key, message_type, mode, capacity
-        self._queue: queue.Queue = queue.Queue(maxsize=capacity)
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._overflowed = False
         self.malformed = 0
         self.shared_memory = 0  # latest mode: samples taken that arrived through Zenoh shared memory
@@ -84,13 +87,12 @@ class Subscription:
             return None
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        message = self._decode(sample)
-        if message is None:
-            return
-        try:
-            self._queue.put_nowait(message)
-        except queue.Full:
+        """Queue mode, on Zenoh's thread: append, never block (only this thread appends, so
+        the size it reads cannot grow before the append)."""
+        if self._queue.qsize() >= self.capacity:
             self._overflowed = True
+        else:
+            self._queue.put(sample)
 
     def _take(self) -> M | None:
         """Latest mode: decode the waiting sample, if any."""
@@ -115,12 +117,18 @@ class Subscription:
     def recv(self, timeout: float | None = None) -> M:
         """The next message; raises TimeoutError after ``timeout`` s, StreamOverflow on loss."""
         if self.mode == "queue":
-            if self._overflowed:
-                raise StreamOverflow(self.key, self.capacity)
-            try:
-                return self._queue.get(timeout=timeout)
-            except queue.Empty:
-                raise TimeoutError(f"no message on {self.key!r} within {timeout} s") from None
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while True:
+                if self._overflowed:
+                    raise StreamOverflow(self.key, self.capacity)
+                remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+                try:
+                    sample = self._queue.get(timeout=remaining)
+                except queue.Empty:
+                    raise TimeoutError(f"no message on {self.key!r} within {timeout} s") from None
+                message = self._decode(sample)
+                if message is not None:
+                    return message
         message = self._take()
         if message is not None:
             return message
@@ -152,12 +160,15 @@ class Subscription:
         """The next message if one is waiting, else None."""
         if self.mode == "latest":
             return self._take()
-        if self._overflowed:
-            raise StreamOverflow(self.key, self.capacity)
-        try:
-            return self._queue.get_nowait()
-        except queue.Empty:
-            return None
+        while True:
+            if self._overflowed:
+                raise StreamOverflow(self.key, self.capacity)
+            try:
+                message = self._decode(self._queue.get_nowait())
+            except queue.Empty:
+                return None
+            if message is not None:
+                return message
 
     def close(self) -> None:
         if self._subscriber is not None:

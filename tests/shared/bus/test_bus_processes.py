@@ -150,6 +150,16 @@ def test_lossless_stream_delivers_every_message_in_order(bus):
     assert steps == list(range(200))
 
 
+def test_lossless_stream_skips_a_garbage_sample_and_delivers_the_rest(bus):
+    sub = bus.subscribe(bus.keys.obs("r0"), Observation, mode="queue")
+    time.sleep(0.3)
+    control = bus.client(bus.keys.service_op("peer", "0", "publish"), Reply, "peer", timeout=5.0)
+    control.call(Command(name="publish", args={"n": 3, "garbage": True}))
+    assert [sub.recv(timeout=5.0).step for _ in range(3)] == [0, 1, 2]  # queued undecoded, decoded when taken
+    assert sub.malformed == 1
+    assert sub.poll() is None
+
+
 def test_lossless_stream_overflow_is_an_error_not_silent_loss(bus):
     sub = bus.subscribe(bus.keys.obs("r0"), Observation, mode="queue", capacity=5)
     time.sleep(0.3)
