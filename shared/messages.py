@@ -67,8 +67,8 @@ class Message:
         """The msgpack-ready map: fields in wire form plus type and version."""
         out: dict[str, Any] = {"type": self.TYPE, "v": self.VERSION}
         values = self.__dict__
-        for name, spec in self._layout().checks:
-            out[name] = spec.to_wire(values[name])
+        for name, to_wire in self._layout().wire:
+            out[name] = values[name] if to_wire is None else to_wire(values[name])
         return out
 
     @classmethod
@@ -87,16 +87,13 @@ class Message:
                 f"unknown schema version {data.get('v')!r} for {cls.TYPE} (this peer speaks {cls.VERSION})", "v"
             )
         layout = cls._layout()
-        present = 2
-        for name in data:
-            if name in layout.names:
-                present += 1
-        if present != len(data):
-            unknown = sorted(set(data) - layout.names - {"type", "v"})
+        keys = data.keys()
+        if not keys <= layout.keys:
+            unknown = sorted(set(data) - layout.keys)
             raise WireError(f"unknown field(s) {unknown} for {cls.TYPE} v{cls.VERSION}", unknown[0])
-        for name in layout.required:
-            if name not in data:
-                raise WireError("required field is missing", name)
+        if not layout.required_keys <= keys:
+            missing = [name for name in layout.required if name not in data]
+            raise WireError("required field is missing", missing[0])
         values = {}
         defaults = layout.defaults
         for name, spec in layout.checks:
@@ -112,8 +109,10 @@ class _Layout:
     """A message class's fields in the form the hot paths want, built once per class."""
 
     checks: tuple[tuple[str, Spec], ...]  # (name, spec) in field order
-    names: frozenset[str]  # every field's name
+    wire: tuple[tuple[str, Any], ...]  # (name, the spec's to_wire, or None where the value goes as it is)
+    keys: frozenset[str]  # every key a wire map may hold: the fields, "type" and "v"
     required: tuple[str, ...]  # fields without a default
+    required_keys: frozenset[str]  # the same, as a set
     defaults: dict[str, Any]  # name -> zero-argument callable giving the default
 
     @staticmethod
@@ -127,8 +126,10 @@ class _Layout:
                 defaults[f.name] = lambda value=f.default: value
             else:
                 required.append(f.name)
-        return _Layout(checks=tuple(checks), names=frozenset(name for name, _ in checks),
-                       required=tuple(required), defaults=defaults)
+        wire = tuple((name, None if spec.wire_as_is else spec.to_wire) for name, spec in checks)
+        names = frozenset(name for name, _ in checks)
+        return _Layout(checks=tuple(checks), wire=wire, keys=names | {"type", "v"},
+                       required=tuple(required), required_keys=frozenset(required), defaults=defaults)
 
 
 # --- robot I/O -----------------------------------------------------------------------------

@@ -20,7 +20,14 @@ JSON_SCALARS = (str, int, float, bool, type(None))
 
 
 class Spec:
-    """Contract: ``check`` validates and canonicalises; ``to_wire`` is its inverse for the codec."""
+    """Contract: ``check`` validates and canonicalises; ``to_wire`` is its inverse for the codec.
+
+    ``wire_as_is`` says the codec can take a checked value as it is (``to_wire`` would return it
+    unchanged, or a list for a tuple, which msgpack packs alike), so encoding skips the call."""
+
+    @property
+    def wire_as_is(self) -> bool:
+        return True
 
     def check(self, value: Any, path: str) -> Any:
         raise NotImplementedError
@@ -49,6 +56,8 @@ class Int(Spec):
     min: int | None = None  # inclusive lower bound
 
     def check(self, value, path):
+        if type(value) is int and (self.min is None or value >= self.min):
+            return value
         if isinstance(value, np.integer):
             value = int(value)
         if not isinstance(value, int) or isinstance(value, bool):
@@ -63,6 +72,8 @@ class Float(Spec):
     finite: bool = True  # refuse NaN / inf
 
     def check(self, value, path):
+        if type(value) is float and (not self.finite or math.isfinite(value)):
+            return value
         if isinstance(value, np.floating | np.integer):
             value = float(value)
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -96,17 +107,20 @@ class Array(Spec):
         dtype = np.dtype(self.dtype)
         object.__setattr__(self, "_dtype", dtype)
         object.__setattr__(self, "_check_finite", self.finite and dtype.kind == "f")
+        fixed = () if self.shape is None else tuple((i, n) for i, n in enumerate(self.shape) if n is not None)
+        object.__setattr__(self, "_fixed_sizes", fixed)  # (axis, size) of the axes whose size is given
 
     def check(self, value, path):
         if not isinstance(value, np.ndarray):
             raise WireError(f"expected a numpy array, got {type(value).__name__}", path)
-        if value.dtype != self._dtype:
+        if value.dtype is not self._dtype and value.dtype != self._dtype:
             raise WireError(f"dtype {value.dtype} where {self.dtype} is required", path)
         if self.shape is not None:
-            ok = value.ndim == len(self.shape)
+            shape = value.shape
+            ok = len(shape) == len(self.shape)
             if ok:
-                for want, got in zip(self.shape, value.shape, strict=True):
-                    if want is not None and want != got:
+                for axis, size in self._fixed_sizes:
+                    if shape[axis] != size:
                         ok = False
                         break
             if not ok:
@@ -133,6 +147,10 @@ class Optional(Spec):
     def to_wire(self, value):
         return None if value is None else self.inner.to_wire(value)
 
+    @property
+    def wire_as_is(self) -> bool:
+        return self.inner.wire_as_is
+
 
 @dataclass(frozen=True)
 class ListOf(Spec):
@@ -145,6 +163,10 @@ class ListOf(Spec):
 
     def to_wire(self, value):
         return [self.item.to_wire(v) for v in value]
+
+    @property
+    def wire_as_is(self) -> bool:
+        return self.item.wire_as_is
 
 
 @dataclass(frozen=True)
@@ -165,6 +187,10 @@ class MapOf(Spec):
 
     def to_wire(self, value):
         return {k: self.item.to_wire(v) for k, v in value.items()}
+
+    @property
+    def wire_as_is(self) -> bool:
+        return self.item.wire_as_is
 
 
 @dataclass(frozen=True)
@@ -225,3 +251,7 @@ class Nested(Spec):
 
     def to_wire(self, value):
         return value.to_wire()
+
+    @property
+    def wire_as_is(self) -> bool:
+        return False
