@@ -34,6 +34,7 @@ from shared.schema import (
 )
 
 M = TypeVar("M", bound="Message")
+_ABSENT = object()  # a field the wire map does not hold
 
 
 def spec_field(spec: Spec, default: Any = dataclasses.MISSING, *, default_factory: Any = dataclasses.MISSING):
@@ -94,13 +95,11 @@ class Message:
         if not layout.required_keys <= keys:
             missing = [name for name in layout.required if name not in data]
             raise WireError("required field is missing", missing[0])
-        values = {}
-        defaults = layout.defaults
-        for name, spec in layout.checks:
-            value = data[name] if name in data else defaults[name]()
-            values[name] = spec.check(value, name)
         message = cls.__new__(cls)
-        message.__dict__.update(values)
+        values, defaults = message.__dict__, layout.defaults
+        for name, spec in layout.checks:
+            value = data.get(name, _ABSENT)
+            values[name] = spec.check(defaults[name]() if value is _ABSENT else value, name)
         return message
 
 
