@@ -9,7 +9,7 @@ call on a request built once. The zenoh sender is a lossless publisher for that 
 blocks, like the websocket, rather than encode frames it would drop); the latest-only row is
 how a camera consumer takes frames from a dropping publisher.
 
-    python bench/bus.py [--blocks 10] [--calls 300] [--rounds 9] [--stream-seconds 0.5]
+    python bench/bus.py [--blocks 10] [--calls 300] [--rounds 15] [--stream-seconds 0.5]
 """
 
 from __future__ import annotations
@@ -351,7 +351,9 @@ def main() -> None:
     parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--blocks", type=int, default=10)
     parser.add_argument("--calls", type=int, default=300)
-    parser.add_argument("--rounds", type=int, default=9, help="interleaved camera-stream rounds")
+    parser.add_argument("--rounds", type=int, default=15,
+                        help="interleaved camera-stream rounds (the ratio is their median; one 0.5 s window on a "
+                             "shared machine swings by +-30 %%)")
     parser.add_argument("--stream-seconds", type=float, default=0.5, help="length of one stream window")
     args = parser.parse_args()
     if args.serve == "zenoh":
