@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import os
 import subprocess
 import sys
@@ -189,23 +190,25 @@ def cpu_seconds(*pids: int) -> float:
     return total / os.sysconf("SC_CLK_TCK")
 
 
-def zenoh_every_frame_window(config: BusConfig, server_pid: int, seconds: float) -> tuple[float, float]:
-    """One window with a queue subscription whose consumer decodes every frame, as a recorder
-    takes a lossless stream: (frames/s, CPU seconds per frame of sender and receiver processes
-    together). NaN frames/s if the queue overflowed (the consumer fell behind: frames lost)."""
+def zenoh_every_frame_window(bus: Bus, server_pid: int, seconds: float) -> tuple[float, float]:
+    """One window with a queue subscription whose consumer decodes every frame (a consumer that
+    must see each one): (frames/s, CPU seconds per frame of sender and receiver processes
+    together). NaN frames/s if the queue overflowed (the consumer fell behind: frames lost).
+    The subscription lives for the window only, as the latest-only window's."""
     stamps: list[float] = []
-    with Bus(config, RUN_ID) as bus:
-        sub = bus.subscribe(bus.keys.obs("cam-lossless"), Observation, mode="queue", capacity=STREAM_QUEUE)
+    sub = bus.subscribe(bus.keys.obs("cam-lossless"), Observation, mode="queue", capacity=STREAM_QUEUE)
+    try:
         time.sleep(0.3)
         cpu = cpu_seconds(os.getpid(), server_pid)
         bus.client(bus.keys.service_op("bench", "0", "stream"), Reply, "bench").call(
             Command(name="stream", args={"seconds": seconds, "publisher": "lossless"}))
-        try:
-            while sub.recv(timeout=2.0).step != END_STEP:
-                stamps.append(time.perf_counter())
-        except StreamOverflow:
-            return float("nan"), float("nan")
+        while sub.recv(timeout=2.0).step != END_STEP:
+            stamps.append(time.perf_counter())
         cpu = cpu_seconds(os.getpid(), server_pid) - cpu
+    except StreamOverflow:
+        return float("nan"), float("nan")
+    finally:
+        sub.close()
     if len(stamps) < 2:
         return 0.0, float("nan")
     return (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9), cpu / len(stamps)
@@ -229,26 +232,34 @@ def websocket_window(ws, server_pid: int, seconds: float) -> tuple[float, float]
     return (count - 1) / max(last - first, 1e-9), cpu / max(count, 1)
 
 
-def stream_rounds(bus: Bus, config: BusConfig, ws, pids: tuple[int, int], rounds: int,
+def stream_rounds(bus: Bus, ws, pids: tuple[int, int], rounds: int,
                   seconds: float) -> dict[str, list[float]]:
     """Interleaved windows (zenoh every frame, websocket, zenoh latest-only), the first two in
     alternating order, so machine noise hits all alike."""
     zenoh_latest_window(bus, 0.3)  # warm-up: Zenoh sets up its shared-memory pool lazily
     out: dict[str, list[float]] = {key: [] for key in (
         "latest", "published", "shared_memory", "every", "every_cpu", "websocket", "websocket_cpu")}
+    overflowed = 0
     for r in range(rounds):
-        pair = [("every", lambda: zenoh_every_frame_window(config, pids[0], seconds)),
+        pair = [("every", lambda: zenoh_every_frame_window(bus, pids[0], seconds)),
                 ("websocket", lambda: websocket_window(ws, pids[1], seconds))]
-        for key, window in pair if r % 2 == 0 else pair[::-1]:
-            fps, cpu = window()
-            out[key].append(fps)
-            out[f"{key}_cpu"].append(cpu)
+        measured = {key: window() for key, window in (pair if r % 2 == 0 else pair[::-1])}
+        if math.isnan(measured["every"][0]):
+            overflowed += 1  # the round is dropped for both transports: the ratio is taken per round
+        else:
+            for key, (fps, cpu) in measured.items():
+                out[key].append(fps)
+                out[f"{key}_cpu"].append(cpu)
         taken, published, shared_memory = zenoh_latest_window(bus, seconds)
         out["latest"].append(taken)
         out["published"].append(published)
         out["shared_memory"].append(shared_memory)
         print(f"\rstream round {r + 1}/{rounds}", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
+    if not out["every"]:
+        raise SystemExit(f"every one of {rounds} camera rounds overflowed the every-frame consumer's queue of "
+                         f"{STREAM_QUEUE}: no frames/s to compare (the machine is too loaded, or use --stream-seconds 0.2)")
+    out["overflowed"] = [overflowed]
     return out
 
 
@@ -298,7 +309,7 @@ def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
                     samples[name] += timed_calls(call, calls)
                 print(f"\rlatency block {block + 1}/{blocks}", end="", file=sys.stderr, flush=True)
             print(file=sys.stderr)
-            stream = stream_rounds(bus, config, ws, (servers[0].pid, servers[1].pid), rounds, stream_seconds)
+            stream = stream_rounds(bus, ws, (servers[0].pid, servers[1].pid), rounds, stream_seconds)
     finally:
         for proc in servers:
             proc.kill()
@@ -330,6 +341,9 @@ def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
         cpu = f"{np.median(stream[key + '_cpu']) * 1e6:.0f}" if key + "_cpu" in stream else "-"
         print(f"| {name} | {np.median(fps):,.0f} [{min(fps):,.0f}-{max(fps):,.0f}] | "
               f"{np.median(per_round):.2f} [{min(per_round):.2f}-{max(per_round):.2f}] | {cpu} |")
+    if stream["overflowed"][0]:
+        print(f"\n{stream['overflowed'][0]} of {rounds} rounds dropped: the every-frame consumer's queue "
+              f"of {STREAM_QUEUE} overflowed (it fell behind)")
     print(f"\nlatest-only: the sender published {np.median(stream['published']):,.0f} frames/s meanwhile; the "
           "consumer decodes only the newest when it comes back for one (a camera consumer's mode, not a "
           f"throughput mode); {np.median(stream['shared_memory']):.0%} of the frames it took came through shared memory")

@@ -14,6 +14,7 @@ the golden files in ``tests/shared/golden/`` (the contract test fails until you 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
 from shared import codec
@@ -108,7 +109,7 @@ class _Layout:
     """A message class's fields in the form the hot paths want, built once per class."""
 
     checks: tuple[tuple[str, Spec], ...]  # (name, spec) in field order
-    wire: tuple[tuple[str, Any], ...]  # (name, the spec's to_wire, or None where the value goes as it is)
+    wire: tuple[tuple[str, Callable[[Any], Any] | None], ...]  # (name, its spec's to_wire; None: sent as it is)
     keys: frozenset[str]  # every key a wire map may hold: the fields, "type" and "v"
     required: tuple[str, ...]  # fields without a default
     required_keys: frozenset[str]  # the same, as a set

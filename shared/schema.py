@@ -22,12 +22,13 @@ JSON_SCALARS = (str, int, float, bool, type(None))
 class Spec:
     """Contract: ``check`` validates and canonicalises; ``to_wire`` is its inverse for the codec.
 
-    ``wire_as_is`` says the codec can take a checked value as it is (``to_wire`` would return it
-    unchanged, or a list for a tuple, which msgpack packs alike), so encoding skips the call."""
+    ``wire_as_is`` says :meth:`Message.to_wire` may hand a checked value to the codec as it is
+    (``to_wire`` would return it unchanged, or a list for a tuple, which msgpack packs alike), so
+    encoding skips the call. A spec that overrides ``to_wire`` is not, unless it says so."""
 
     @property
     def wire_as_is(self) -> bool:
-        return True
+        return type(self).to_wire is Spec.to_wire
 
     def check(self, value: Any, path: str) -> Any:
         raise NotImplementedError

@@ -38,6 +38,7 @@ R = TypeVar("R", bound=Message)
 DEFAULT_TIMEOUT_S = 5.0
 LATEST_SPIN_S = 0.0002  # a latest-only recv with a timeout polls yielding the CPU this long,
 LATEST_POLL_S = 0.0005  # then sleeps this long between polls
+_CLOSED = object()  # queued when a queue-mode subscription closes: wakes a consumer waiting on it
 
 
 def _zenoh_config(config: BusConfig) -> zenoh.Config:
@@ -56,9 +57,13 @@ class Subscription:
     taken is never decoded, and :meth:`recv` decodes only the one it returns.
     ``mode="queue"`` keeps every sample in a bounded queue; if it fills, the next :meth:`recv`
     raises :class:`StreamOverflow` (samples were lost and the consumer must know). Samples
-    wait there undecoded too: Zenoh's receive thread holds the GIL only to append one, and
-    the consumer decodes while Zenoh receives the next (about 1.3x the frames/s of decoding
-    on Zenoh's thread, ``bench/bus.py``).
+    wait there undecoded too: zenoh-python's callback thread only appends one, and the
+    consumer decodes while Zenoh takes the next (1.3x the frames/s of decoding in the
+    callback, ``bench/bus.py``; copying each payload out in the callback instead gave back
+    most of that). A waiting sample holds Zenoh's buffer: a backlog of large payloads holds
+    the publisher's shared-memory pool (16 MiB, ~600 camera frames), and the publisher
+    sends further frames to every subscriber by copy until it drains, so keep ``capacity``
+    near the backlog a consumer may really build.
     Malformed samples are logged and counted when taken, never delivered.
     """
 
@@ -87,8 +92,8 @@ class Subscription:
             return None
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        """Queue mode, on Zenoh's thread: append, never block (only this thread appends, so
-        the size it reads cannot grow before the append)."""
+        """Queue mode, on zenoh-python's callback thread: append, never block (only this thread
+        appends, so the size it reads cannot grow before the append)."""
         if self._queue.qsize() >= self.capacity:
             self._overflowed = True
         else:
@@ -119,14 +124,11 @@ class Subscription:
         if self.mode == "queue":
             deadline = None if timeout is None else time.monotonic() + timeout
             while True:
-                if self._overflowed:
-                    raise StreamOverflow(self.key, self.capacity)
                 remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
                 try:
-                    sample = self._queue.get(timeout=remaining)
+                    message = self._decode(self._queued(remaining))
                 except queue.Empty:
                     raise TimeoutError(f"no message on {self.key!r} within {timeout} s") from None
-                message = self._decode(sample)
                 if message is not None:
                     return message
         message = self._take()
@@ -161,19 +163,37 @@ class Subscription:
         if self.mode == "latest":
             return self._take()
         while True:
-            if self._overflowed:
-                raise StreamOverflow(self.key, self.capacity)
             try:
-                message = self._decode(self._queue.get_nowait())
+                message = self._decode(self._queued(0.0))
             except queue.Empty:
                 return None
             if message is not None:
                 return message
 
+    def _queued(self, timeout: float | None) -> zenoh.Sample:
+        """Queue mode: the next waiting sample, within ``timeout`` s (None: however long); raises
+        queue.Empty, StreamOverflow, or BusError once closed."""
+        if self._overflowed:
+            raise StreamOverflow(self.key, self.capacity)
+        sample = self._queue.get(timeout=timeout)
+        if sample is _CLOSED:
+            self._queue.put(_CLOSED)  # for any other thread waiting on this subscription
+            raise BusError(f"the subscription to {self.key!r} was closed")
+        return sample
+
     def close(self) -> None:
+        """Stop receiving; what was queued is dropped (with the buffers it held), and a consumer
+        waiting in :meth:`recv` gets a BusError."""
         if self._subscriber is not None:
             self._subscriber.undeclare()
             self._subscriber = None
+            if self.mode == "queue":
+                while True:
+                    try:
+                        self._queue.get_nowait()
+                    except queue.Empty:
+                        break
+                self._queue.put(_CLOSED)
 
 
 class Publisher:

@@ -152,3 +152,19 @@ def test_finite_check_accepts_large_values_and_refuses_any_non_finite():
         actions[15, 6] = bad
         with pytest.raises(WireError, match="actions: contains NaN or inf"):
             ActionChunk(actions=actions, source="policy")
+
+
+def test_a_spec_with_its_own_to_wire_is_never_skipped_by_encoding():
+    from shared.schema import Array, ListOf, MapOf, Nested, Optional, Spec, Str
+
+    class Tagged(Spec):
+        def check(self, value, path):
+            return value
+
+        def to_wire(self, value):
+            return {"tagged": value}
+
+    assert Str().wire_as_is and MapOf(Array("uint8")).wire_as_is and Optional(Str()).wire_as_is
+    assert not Tagged().wire_as_is  # a subclass that forgot to say so still gets its to_wire called
+    assert not ListOf(Tagged()).wire_as_is and not Optional(Tagged()).wire_as_is
+    assert not Nested(Observation).wire_as_is

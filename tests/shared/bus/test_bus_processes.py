@@ -218,6 +218,31 @@ def test_a_closed_latest_subscription_says_so():
             sub.recv()
 
 
+def test_closing_a_queue_subscription_wakes_its_waiting_consumer(bus):
+    sub = bus.subscribe(bus.keys.obs("r0"), Observation, mode="queue")
+    time.sleep(0.3)
+    control = bus.client(bus.keys.service_op("peer", "0", "publish"), Reply, "peer", timeout=5.0)
+    control.call(Command(name="publish", args={"n": 5}))
+    assert sub.recv(timeout=5.0).step == 0
+    errors: list[Exception] = []
+
+    def consume() -> None:
+        try:
+            while True:
+                sub.recv()  # no timeout: only the close can end this wait
+        except BusError as exc:
+            errors.append(exc)
+
+    waiting = threading.Thread(target=consume, daemon=True)
+    waiting.start()
+    time.sleep(0.2)  # it has taken the other four and waits
+    sub.close()
+    waiting.join(timeout=2.0)
+    assert not waiting.is_alive() and "closed" in str(errors[0])
+    with pytest.raises(BusError, match="closed"):
+        sub.poll()
+
+
 def test_late_joiner_gets_the_latched_checkpoint(bus):
     time.sleep(0.2)
     seen = []
