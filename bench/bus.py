@@ -233,9 +233,10 @@ def websocket_window(ws, server_pid: int, seconds: float) -> tuple[float, float]
 
 
 def stream_rounds(bus: Bus, ws, pids: tuple[int, int], rounds: int,
-                  seconds: float) -> dict[str, list[float]]:
+                  seconds: float) -> tuple[dict[str, list[float]], int]:
     """Interleaved windows (zenoh every frame, websocket, zenoh latest-only), the first two in
-    alternating order, so machine noise hits all alike."""
+    alternating order, so machine noise hits all alike: (measurements per key, rounds dropped
+    because the every-frame queue overflowed)."""
     zenoh_latest_window(bus, 0.3)  # warm-up: Zenoh sets up its shared-memory pool lazily
     out: dict[str, list[float]] = {key: [] for key in (
         "latest", "published", "shared_memory", "every", "every_cpu", "websocket", "websocket_cpu")}
@@ -259,8 +260,7 @@ def stream_rounds(bus: Bus, ws, pids: tuple[int, int], rounds: int,
     if not out["every"]:
         raise SystemExit(f"every one of {rounds} camera rounds overflowed the every-frame consumer's queue of "
                          f"{STREAM_QUEUE}: no frames/s to compare (the machine is too loaded, or use --stream-seconds 0.2)")
-    out["overflowed"] = [overflowed]
-    return out
+    return out, overflowed
 
 
 def codec_table() -> str:
@@ -309,7 +309,7 @@ def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
                     samples[name] += timed_calls(call, calls)
                 print(f"\rlatency block {block + 1}/{blocks}", end="", file=sys.stderr, flush=True)
             print(file=sys.stderr)
-            stream = stream_rounds(bus, ws, (servers[0].pid, servers[1].pid), rounds, stream_seconds)
+            stream, overflowed = stream_rounds(bus, ws, (servers[0].pid, servers[1].pid), rounds, stream_seconds)
     finally:
         for proc in servers:
             proc.kill()
@@ -341,8 +341,8 @@ def run(blocks: int, calls: int, rounds: int, stream_seconds: float) -> None:
         cpu = f"{np.median(stream[key + '_cpu']) * 1e6:.0f}" if key + "_cpu" in stream else "-"
         print(f"| {name} | {np.median(fps):,.0f} [{min(fps):,.0f}-{max(fps):,.0f}] | "
               f"{np.median(per_round):.2f} [{min(per_round):.2f}-{max(per_round):.2f}] | {cpu} |")
-    if stream["overflowed"][0]:
-        print(f"\n{stream['overflowed'][0]} of {rounds} rounds dropped: the every-frame consumer's queue "
+    if overflowed:
+        print(f"\n{overflowed} of {rounds} rounds dropped: the every-frame consumer's queue "
               f"of {STREAM_QUEUE} overflowed (it fell behind)")
     print(f"\nlatest-only: the sender published {np.median(stream['published']):,.0f} frames/s meanwhile; the "
           "consumer decodes only the newest when it comes back for one (a camera consumer's mode, not a "

@@ -252,7 +252,3 @@ class Nested(Spec):
 
     def to_wire(self, value):
         return value.to_wire()
-
-    @property
-    def wire_as_is(self) -> bool:
-        return False
