@@ -194,9 +194,11 @@ def sim_rows(root: Path, steps: int) -> list[str]:
         initial = loop_config.n_demos  # the loop's initial policy labels the value model's data
         if initial not in policies:
             policies[initial] = _bc_policy(loop_config, d0, initial, base / "ck", steps)
-        labelled = labelled_rollouts(task, policies[initial], base / "labelled", list(range(200_000, 200_030)), ())
+        n_exec = loop_config.n_policy_exec
+        labelled = labelled_rollouts(task, policies[initial], base / "labelled", list(range(200_000, 200_030)), (),
+                                     n_exec)
         value = _train("value", [DataPart(str(labelled), episodes=tuple(range(20)))], base / "ck", steps)
-        audit = trigger_audit(value, labelled, held_out_from=20)
+        audit = trigger_audit(value, labelled, held_out_from=20, stride=n_exec)
         rates = ", ".join(f"{name.replace('_', ' ')} {format_rate(audit.get(name))}"
                           for name in ("accuracy", "precision", "recall", "failures_caught"))
         lines.append(f"| {task} | value triggers ({initial}-demo policy, 10 held-out rollouts) | {audit.get('chunks')} "

@@ -15,14 +15,14 @@ from typing import Any
 
 from shared.messages import EpisodeEvent
 
-STRIDE = 8  # the shooter scores a chunk every n_exec = 8 steps
-
 
 def _ratio(hits: int, total: int) -> float | None:
     return round(hits / total, 4) if total else None
 
 
-def trigger_audit(value_path: str, labelled: Path, held_out_from: int) -> dict[str, Any]:
+def trigger_audit(value_path: str, labelled: Path, held_out_from: int, stride: int) -> dict[str, Any]:
+    """The value model scored every ``stride`` steps of the held-out episodes (the shooter scores a chunk
+    every n_exec actions)."""
     from services.learning import load_checkpoint, score_episode, trigger_report
     from services.trainer.data import failure_steps
     from shared.dataset import DatasetReader
@@ -35,7 +35,7 @@ def trigger_audit(value_path: str, labelled: Path, held_out_from: int) -> dict[s
         episode = reader.episodes[position]
         data = reader.load_episode(position, images=images)
         arrays = {k: v for k, v in data.items() if k.startswith("observation.") or k == "action"}
-        scored.append(score_episode(model, arrays, episode["task"], failure_steps(episode), stride=STRIDE))
+        scored.append(score_episode(model, arrays, episode["task"], failure_steps(episode), stride=stride))
     if not scored:
         return {"held_out_episodes": 0}
     report = trigger_report(scored, horizon=model.config.horizon).to_dict()

@@ -64,7 +64,7 @@ def _stack_args(cfg: ImproveConfig) -> dict[str, list[str]]:
         "judge": ["--backend", cfg.judge],
         "recorder": ["--root", str(cfg.root / "datasets"), "--rerun", "file"],
         "trainer": ["--torch-threads", str(cfg.threads)],
-        "shooter": ["--task", cfg.task, "--consecutive-ok", str(shooting.consecutive_ok),
+        "shooter": ["--task", cfg.task, "--n-exec", str(shooting.n_exec), "--consecutive-ok", str(shooting.consecutive_ok),
                     "--verify-every", str(shooting.verify_every), "--audit" if shooting.audit else "--no-audit",
                     "--complete-check-every", str(shooting.complete_check_every)],
     }

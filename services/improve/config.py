@@ -28,6 +28,8 @@ TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
     "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 8},
 }
+# H: the chunk length of every model a run trains (services.learning.ModelConfig.horizon, not imported: torch).
+CHUNK_HORIZON = 16
 # A round's update warms its learning rate up over this many steps (a fresh model: TrainConfig's default).
 UPDATE_WARMUP_STEPS = 50
 # The shooter asks the judge "complete?" every this many policy chunks: a rollout the policy has finished
@@ -35,7 +37,8 @@ UPDATE_WARMUP_STEPS = 50
 COMPLETE_CHECK_EVERY = 2
 # A run recorded before a setting existed ran with this value of it (what the code did then).
 SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
-                                                   "policy_masked_proprio": [], "verify_every": 0}
+                                                   "policy_masked_proprio": [], "verify_every": 0,
+                                                   "policy_exec": 8}
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -69,6 +72,13 @@ class ImproveConfig:
     verify_every: int = option(-1, "the shooter also asks the judge to verify every N skill actions of a trial "
                                    "(-1: the task's default, 8 on Drawer, 0 elsewhere; 0: only after c "
                                    "non-negative checks or M actions, as in the paper)")
+    # Drawer's first update, 3 training seeds each (docs/results/README.md): collected and evaluated at 8, mean
+    # success 0.10; the same checkpoints evaluated at 4, 0.23 (the initial policy 0.05 -> 0.00); collected and
+    # evaluated at 4, 0.17. Inside the seeds' spread, and the gain is in the evaluation, not in the repairs: 8
+    # stays, the paper's chunk boundary for the critic's checks.
+    policy_exec: int = option(0, "actions the task policy executes from each 16-action chunk before it is asked "
+                                 "again: in the labelled rollouts, the shooting rollouts and every evaluation "
+                                 "(0: the task's default, 8)")
     eval_episodes: int = option(0, "unaided evaluation episodes per checkpoint (0: the task's default, 30 on Stack-3, 20 elsewhere)")
     policy_steps: int = option(0, "training steps of the initial policy (0: the task's default, 8,000 on "
                                   "Stack-3, 3,000 elsewhere)")
@@ -117,8 +127,11 @@ class ImproveConfig:
             raise ValueError(f"skill_action_noise must be in [0, 0.1) m, got {self.skill_action_noise}")
         if not self.finetune_lr > 0:
             raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
-        if self.demos < 0 or self.eval_episodes < 0 or self.policy_steps < 0 or self.rollouts < 0:
-            raise ValueError("demos, eval_episodes, policy_steps and rollouts must be >= 0 (0 = the task's default)")
+        if min(self.demos, self.eval_episodes, self.policy_steps, self.rollouts, self.policy_exec) < 0:
+            raise ValueError("demos, eval_episodes, policy_steps, rollouts and policy_exec must be >= 0 "
+                             "(0 = the task's default)")
+        if self.n_policy_exec > CHUNK_HORIZON:
+            raise ValueError(f"policy_exec must be at most a chunk's {CHUNK_HORIZON} actions, got {self.policy_exec}")
         from sim.spec import PROPRIO_NAMES
 
         for name in ("skill_masked_proprio", "policy_masked_proprio"):
@@ -159,7 +172,7 @@ class ImproveConfig:
         to, so a resume under a later default is told that it differs."""
         settings = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
         return {**settings, "policy_steps": self.n_policy_steps, "rollouts": self.n_rollouts,
-                "verify_every": self.n_verify_every}  # lists: as state.json gives them back
+                "verify_every": self.n_verify_every, "policy_exec": self.n_policy_exec}  # lists: as state.json gives them back
 
     @property
     def n_policy_steps(self) -> int:
@@ -174,6 +187,10 @@ class ImproveConfig:
         return self._task_default("verify_every", 0) if self.verify_every == -1 else self.verify_every
 
     @property
+    def n_policy_exec(self) -> int:
+        return self.policy_exec or self._task_default("policy_exec", 8)
+
+    @property
     def n_eval(self) -> int:
         return self.eval_episodes or self._task_default("eval_episodes", 20)
 
@@ -184,7 +201,7 @@ class ImproveConfig:
     def shooting(self, **overrides: Any) -> ShootingParams:
         """The shooter's loop parameters in this run (``overrides`` replace fields): what ``skillshot improve``
         starts its shooter with, and what a bench that runs the loop in-process uses."""
-        fields = {"consecutive_ok": self.consecutive_ok, "verify_every": self.n_verify_every,
+        fields = {"n_exec": self.n_policy_exec, "consecutive_ok": self.consecutive_ok, "verify_every": self.n_verify_every,
                   "complete_check_every": COMPLETE_CHECK_EVERY, "audit": True}
         return ShootingParams(**{**fields, **overrides})
 

@@ -22,7 +22,6 @@ from sim.experts.rollout import SKILL_HOLD_STEPS
 from sim.features import build_features, frame_from
 from sim.registry import TASKS
 
-N_EXEC = 8
 # A policy that neither fails visibly nor advances a stage for this long has failed too (it wanders or
 # dithers): the value model must learn to flag that, so such episodes get a ground-truth "no progress"
 # failure. Longer than any skill needs for its stage (< 6 s in the expert demos).
@@ -76,8 +75,10 @@ def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[
     return {stage.name: stage.description for stage in stages}
 
 
-def labelled_rollouts(task: str, policy_path: str, out: Path, seeds: list[int], cameras: tuple[str, ...]) -> Path:
-    """Roll the policy out alone; keep every episode with its ground-truth failure events."""
+def labelled_rollouts(task: str, policy_path: str, out: Path, seeds: list[int], cameras: tuple[str, ...],
+                      n_exec: int) -> Path:
+    """Roll the policy out alone (``n_exec`` actions of each chunk, as the loop runs it); keep every episode
+    with its ground-truth failure events."""
     _fresh(out)
     from services.learning import load_checkpoint
 
@@ -95,7 +96,7 @@ def labelled_rollouts(task: str, policy_path: str, out: Path, seeds: list[int], 
             stage, stage_since, stuck = env.monitor.stage_index, 0, []
             while not done:
                 chunk = policy.sample({**obs, "instruction": env.task.instruction})
-                for action in np.asarray(chunk, np.float32)[:N_EXEC]:
+                for action in np.asarray(chunk, np.float32)[:n_exec]:
                     writer.add_frame(frame_from(obs, action, env.monitor.stage_index, "policy"))
                     obs, _, terminated, truncated, _ = env.step(action)
                     done = terminated or truncated

@@ -178,7 +178,8 @@ class Experiment:
         labelled = self._path("labelled")
         n_train = max(1, (2 * cfg.labelled_rollouts) // 3)
         self._timed("labelled", lambda: {"path": str(initial.labelled_rollouts(
-            cfg.task, policy["path"], labelled, cfg.seeds("labelled", cfg.labelled_rollouts), self.cameras)),
+            cfg.task, policy["path"], labelled, cfg.seeds("labelled", cfg.labelled_rollouts), self.cameras,
+            cfg.n_policy_exec)),
             "train_episodes": n_train})
         value = self._timed("value", lambda: self._train_value(labelled, n_train, model))
         self._announce("skills", skills)
@@ -199,7 +200,8 @@ class Experiment:
         split = DataPart(str(labelled), episodes=tuple(range(n_train)))
         result = self._train(TrainJob(kind="value", data=(split,), out=str(self.root / "checkpoints"),
                                       model=model, train=self.cfg.training(self.cfg.value_steps)))
-        result["trigger_audit"] = trigger_audit(result["path"], labelled, held_out_from=n_train)
+        result["trigger_audit"] = trigger_audit(result["path"], labelled, held_out_from=n_train,
+                                                stride=self.cfg.n_policy_exec)
         return result
 
     def _evaluate(self, label: str) -> dict[str, Any]:

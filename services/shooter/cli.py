@@ -112,7 +112,8 @@ def eval_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", help="policy checkpoint to evaluate in this process (else --connect)")
     parser.add_argument("--task", default="stack3", help="sim task (in-process evaluation)")
     parser.add_argument("--cameras", default="", help="cameras of the in-process sim (an rgb policy needs front,wrist)")
-    parser.add_argument("--n-exec", type=int, default=8, help="actions executed per chunk (in-process)")
+    parser.add_argument("--n-exec", type=int, default=0,
+                        help="actions executed per chunk (in-process; 0: as skillshot improve runs the task, 8)")
     parser.add_argument("--torch-threads", type=int, default=1,
                         help="torch threads of the in-process policy (1: batch-1 inference gains nothing from more)")
     parser.add_argument("--episodes", type=int, default=0, help="N (0: the task's default, 30 Stack-3 / 20 else)")
@@ -125,6 +126,7 @@ def eval_main(argv: list[str] | None = None) -> int:
     from services.improve.config import SEED_BASE, TASK_DEFAULTS
 
     n = args.episodes or TASK_DEFAULTS.get(args.task, {}).get("eval_episodes", 20)
+    args.n_exec = args.n_exec or TASK_DEFAULTS.get(args.task, {}).get("policy_exec", 8)
     seeds = args.seeds or list(range(SEED_BASE["eval"], SEED_BASE["eval"] + n))  # the scenes improve scores
     try:
         evaluation, label = (_eval_local if args.checkpoint else _eval_remote)(args, seeds)

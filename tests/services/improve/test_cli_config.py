@@ -105,16 +105,29 @@ def test_the_shooter_started_by_improve_runs_the_loop_the_run_records(argv):
     assert cfg.shooting().verify_every == cfg.n_verify_every and cfg.shooting().consecutive_ok == cfg.consecutive_ok
 
 
-@pytest.mark.parametrize(("argv", "rollouts", "verify_every"), [
-    (["--task", "drawer"], 80, 8),  # Drawer's measured loop
-    (["--task", "stack3"], 20, 0),  # the paper's verify rule
-    (["--task", "drawer", "--verify-every", "0", "--rollouts", "21"], 21, 0),  # a flag beats the task's default
-    (["--task", "coffee", "--verify-every", "4"], 20, 4),
+@pytest.mark.parametrize(("argv", "rollouts", "verify_every", "policy_exec"), [
+    (["--task", "drawer"], 80, 8, 8),  # Drawer's measured loop
+    (["--task", "stack3"], 20, 0, 8),  # the paper's verify rule
+    (["--task", "drawer", "--verify-every", "0", "--rollouts", "21", "--policy-exec", "4"], 21, 0, 4),  # flags win
+    (["--task", "coffee", "--verify-every", "4", "--policy-exec", "2"], 20, 4, 2),
 ])
-def test_rollouts_and_the_verify_rule_default_per_task_and_are_recorded_as_resolved(argv, rollouts, verify_every):
+def test_loop_settings_default_per_task_and_are_recorded_as_resolved(argv, rollouts, verify_every, policy_exec):
     cfg, _ = _parse(argv)
-    assert (cfg.n_rollouts, cfg.shooting().verify_every) == (rollouts, verify_every)
-    assert (cfg.recorded()["rollouts"], cfg.recorded()["verify_every"]) == (rollouts, verify_every)
+    shooting = cfg.shooting()
+    assert (cfg.n_rollouts, shooting.verify_every, shooting.n_exec) == (rollouts, verify_every, policy_exec)
+    recorded = cfg.recorded()
+    assert (recorded["rollouts"], recorded["verify_every"], recorded["policy_exec"]) == (rollouts, verify_every,
+                                                                                         policy_exec)
+
+
+@pytest.mark.parametrize("policy_exec", [-1, 17])
+def test_a_policy_exec_outside_one_chunk_is_refused(policy_exec):
+    from services.improve.config import CHUNK_HORIZON, ImproveConfig
+    from services.learning import ModelConfig
+
+    assert CHUNK_HORIZON == ModelConfig.horizon  # the bound is the chunk the run's models predict
+    with pytest.raises(ValueError, match="policy_exec"):
+        ImproveConfig(task="stack3", policy_exec=policy_exec)
 
 
 def test_a_verify_rule_below_the_task_default_sentinel_is_refused():

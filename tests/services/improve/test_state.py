@@ -66,3 +66,13 @@ def test_a_config_rebuilt_from_a_record_runs_the_loop_the_run_ran(tmp_path):
     rebuilt = ImproveConfig.from_recorded(old, out="elsewhere")
     assert (rebuilt.n_rollouts, rebuilt.shooting().verify_every, rebuilt.out) == (20, 0, "elsewhere")
     assert ImproveConfig.from_recorded(settings(tmp_path)).shooting().verify_every == 8
+
+
+def test_a_run_from_before_policy_exec_existed_executed_8_actions_per_chunk(tmp_path):
+    old = settings(tmp_path)
+    del old["policy_exec"]
+    assert ImproveConfig.from_recorded(old).shooting().n_exec == 8
+    (tmp_path / "state.json").write_text(json.dumps({"phases": {}, "rounds": [], "config": old}))
+    State(tmp_path / "state.json").adopt(settings(tmp_path))
+    with pytest.raises(SettingsMismatch, match=r"policy_exec 8 -> 4"):
+        State(tmp_path / "state.json").adopt(settings(tmp_path, policy_exec=4))
