@@ -123,6 +123,8 @@ def eval_main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if bool(args.checkpoint) == bool(args.connect):
         parser.error("give exactly one of --checkpoint (in-process) or --connect (a running stack)")
+    if args.n_exec < 0:
+        parser.error(f"--n-exec must be >= 1 (0: the task's default), got {args.n_exec}")
     from services.improve.config import SEED_BASE, TASK_DEFAULTS
 
     n = args.episodes or TASK_DEFAULTS.get(args.task, {}).get("eval_episodes", 20)

@@ -35,11 +35,16 @@ class EpisodeOutcome:
 
 def run_episode(robot: Robot, policy: ChunkSource, instruction: str, seed: int, n_exec: int = 8,
                 on_step: Callable[[], None] | None = None) -> EpisodeOutcome:
+    """One unaided episode, executing the first ``n_exec`` actions of each chunk."""
+    if n_exec < 1:
+        raise ValueError(f"n_exec must be >= 1 action per chunk, got {n_exec}")
     result = robot.reset(seed)
     obs, done = result.observation, result.done
     truth = robot.state()
     while not done and not truth["success"]:
         chunk = policy.sample({"cameras": obs.cameras, "state": obs.state, "instruction": instruction})
+        if n_exec > len(chunk):
+            raise ValueError(f"n_exec {n_exec} is more than the policy's chunk of {len(chunk)} actions")
         result = robot.step(np.asarray(chunk, np.float32)[:n_exec], source="policy")
         obs, done = result.observation, result.done
         truth = robot.state()

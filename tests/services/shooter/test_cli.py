@@ -46,3 +46,9 @@ def test_shoot_without_a_shooter_fails_within_bounded_time(processes, run_id, po
     assert out.returncode == 1, out.stderr
     assert "ServiceUnavailable" in out.stderr and "shooter" in out.stderr
     assert time.monotonic() - started < 30
+
+
+def test_eval_refuses_a_negative_n_exec(capsys):
+    with pytest.raises(SystemExit) as exc:
+        eval_main(["--checkpoint", "x", "--task", "drawer", "--n-exec", "-1"])
+    assert exc.value.code == 2 and "--n-exec must be >= 1" in capsys.readouterr().err
