@@ -20,13 +20,14 @@ from shared.service import option
 # 12,000 0.13 / 0.55 (docs/results/README.md). 8,000 (~2 min here) keeps the default run within 20 min: 12.7 min
 # on a quiet machine (docs/results/stack3-8k-default; 12,000: 16.1 min, and 21.5 without the fused optimiser).
 # Drawer's loop: 80 shooting rollouts per round (the paper collects 21-81 per task) with the judge also asked
-# every 8 skill actions. First update, 3 training seeds, paired on the same initial models (docs/results):
-# mean success 0.13 from 20 rollouts (verifying only after c checks or M actions, as in the paper: 0.00), 0.22
-# from 40 (0.10), 0.27 from 80 (0.07). Stack-3 with 80 and 8: 0.17 -> 0.20 -> 0.20 -> 0.17 -> 0.23, no gain over 20
-# for 3x the collection time, so it keeps the paper's rule and 20.
+# every 4 skill actions. First update, 3 training seeds, paired on the same initial models (docs/results):
+# probing every 8, mean success 0.13 from 20 rollouts (verifying only after c checks or M actions, as in the
+# paper: 0.00), 0.22 from 40 (0.10), 0.27 from 80 (0.07); from 80, every 4 against every 8 on two R_0 pairs: 0.32
+# against 0.27 and 0.32 (0.30 / 0.35 / 0.30) against 0.10. Stack-3 with 80 and 8: 0.17 -> 0.20 -> 0.20 -> 0.17
+# -> 0.23, no gain over 20 for 3x the collection time, so it keeps the paper's rule and 20.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
-    "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 8},
+    "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4},
 }
 # H: the chunk length of every model a run trains (services.learning.ModelConfig.horizon, not imported: torch).
 CHUNK_HORIZON = 16
@@ -70,7 +71,7 @@ class ImproveConfig:
     # Drawer, 3 seeds x 4 rounds of 20 rollouts paired against 0: 8 gave progress 0.34 against 0.20 and success
     # 0.13 against 0.03; Stack-3: no clear change, more rollouts discarded (docs/results/README.md).
     verify_every: int = option(-1, "the shooter also asks the judge to verify every N skill actions of a trial "
-                                   "(-1: the task's default, 8 on Drawer, 0 elsewhere; 0: only after c "
+                                   "(-1: the task's default, 4 on Drawer, 0 elsewhere; 0: only after c "
                                    "non-negative checks or M actions, as in the paper)")
     # Drawer's first update, 3 training seeds each (docs/results/README.md): collected and evaluated at 8, mean
     # success 0.10; the same checkpoints evaluated at 4, 0.23 (the initial policy 0.05 -> 0.00); collected and

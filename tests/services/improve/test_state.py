@@ -55,7 +55,7 @@ def test_a_drawer_run_from_before_its_loop_defaults_resumes_only_with_the_old_on
     old = {**settings(tmp_path), "rollouts": 20}
     del old["verify_every"]  # recorded before the setting existed: it ran by the paper's rule
     (tmp_path / "state.json").write_text(json.dumps({"phases": {}, "rounds": [], "config": old}))
-    with pytest.raises(SettingsMismatch, match=r"rollouts 20 -> 80.*verify_every 0 -> 8"):
+    with pytest.raises(SettingsMismatch, match=r"rollouts 20 -> 80.*verify_every 0 -> 4"):
         State(tmp_path / "state.json").adopt(settings(tmp_path))
     State(tmp_path / "state.json").adopt(settings(tmp_path, rollouts=20, verify_every=0))
 
@@ -65,7 +65,7 @@ def test_a_config_rebuilt_from_a_record_runs_the_loop_the_run_ran(tmp_path):
     del old["verify_every"]
     rebuilt = ImproveConfig.from_recorded(old, out="elsewhere")
     assert (rebuilt.n_rollouts, rebuilt.shooting().verify_every, rebuilt.out) == (20, 0, "elsewhere")
-    assert ImproveConfig.from_recorded(settings(tmp_path)).shooting().verify_every == 8
+    assert ImproveConfig.from_recorded(settings(tmp_path)).shooting().verify_every == 4
 
 
 def test_a_run_from_before_policy_exec_existed_executed_8_actions_per_chunk(tmp_path):
