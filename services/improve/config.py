@@ -29,6 +29,16 @@ TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
     "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4},
 }
+# What a setting left at its "task's default" value means on a task TASK_DEFAULTS does not set it for.
+DEFAULTS_ELSEWHERE: dict[str, int] = {"demos": 10, "policy_steps": 3000, "rollouts": 20, "verify_every": 0,
+                                      "policy_exec": 8, "eval_episodes": 20}
+
+
+def task_default(task: str, name: str) -> int:
+    """The value of setting ``name`` on ``task`` when a run leaves it to the task (``TASK_DEFAULTS``)."""
+    return TASK_DEFAULTS.get(task, {}).get(name, DEFAULTS_ELSEWHERE[name])
+
+
 # H: the chunk length of every model a run trains (services.learning.ModelConfig.horizon, not imported: torch).
 CHUNK_HORIZON = 16
 # A round's update warms its learning rate up over this many steps (a fresh model: TrainConfig's default).
@@ -166,7 +176,7 @@ class ImproveConfig:
 
     @property
     def n_demos(self) -> int:
-        return self.demos or self._task_default("demos", 10)
+        return self.demos or self._task_default("demos")
 
     def recorded(self) -> dict[str, Any]:
         """The settings a run directory keeps (``state.json``): a task default is kept as what it resolved
@@ -177,27 +187,27 @@ class ImproveConfig:
 
     @property
     def n_policy_steps(self) -> int:
-        return self.policy_steps or self._task_default("policy_steps", 3000)
+        return self.policy_steps or self._task_default("policy_steps")
 
     @property
     def n_rollouts(self) -> int:
-        return self.rollouts or self._task_default("rollouts", 20)
+        return self.rollouts or self._task_default("rollouts")
 
     @property
     def n_verify_every(self) -> int:
-        return self._task_default("verify_every", 0) if self.verify_every == -1 else self.verify_every
+        return self._task_default("verify_every") if self.verify_every == -1 else self.verify_every
 
     @property
     def n_policy_exec(self) -> int:
-        return self.policy_exec or self._task_default("policy_exec", 8)
+        return self.policy_exec or self._task_default("policy_exec")
 
     @property
     def n_eval(self) -> int:
-        return self.eval_episodes or self._task_default("eval_episodes", 20)
+        return self.eval_episodes or self._task_default("eval_episodes")
 
-    def _task_default(self, name: str, otherwise: int) -> int:
-        """What a setting left at 0 means for this task (``TASK_DEFAULTS``)."""
-        return TASK_DEFAULTS.get(self.task, {}).get(name, otherwise)
+    def _task_default(self, name: str) -> int:
+        """What a setting left at 0 means for this task."""
+        return task_default(self.task, name)
 
     def shooting(self, **overrides: Any) -> ShootingParams:
         """The shooter's loop parameters in this run (``overrides`` replace fields): what ``skillshot improve``

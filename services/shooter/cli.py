@@ -125,10 +125,10 @@ def eval_main(argv: list[str] | None = None) -> int:
         parser.error("give exactly one of --checkpoint (in-process) or --connect (a running stack)")
     if args.n_exec < 0:
         parser.error(f"--n-exec must be >= 1 (0: the task's default), got {args.n_exec}")
-    from services.improve.config import SEED_BASE, TASK_DEFAULTS
+    from services.improve.config import SEED_BASE, task_default
 
-    n = args.episodes or TASK_DEFAULTS.get(args.task, {}).get("eval_episodes", 20)
-    args.n_exec = args.n_exec or TASK_DEFAULTS.get(args.task, {}).get("policy_exec", 8)
+    n = args.episodes or task_default(args.task, "eval_episodes")
+    args.n_exec = args.n_exec or task_default(args.task, "policy_exec")
     seeds = args.seeds or list(range(SEED_BASE["eval"], SEED_BASE["eval"] + n))  # the scenes improve scores
     try:
         evaluation, label = (_eval_local if args.checkpoint else _eval_remote)(args, seeds)

@@ -279,9 +279,9 @@ class StreamClient(Client[R]):
     both processes put the saving at 0.05-0.09 ms of a policy call, but eight alternations of a
     policy server's per-call overhead (caller's latency minus that call's handler time, p50: 0.36-0.74
     ms before, 0.39-0.62 after, new lower in 4 of 8) and two of ``bench/bus.py`` (stream p50
-    0.215-0.231 ms before, 0.233-0.234 after) showed none. A full FIFO
-    channel also blocks the receive thread, stalling every key from that peer. Of a 0.33-0.38 ms call on a quiet machine, the codec and handler
-    are ~0.07 ms in-process (bench/bus.py's codec table; more with cold caches on a loaded machine) and
+    0.215-0.231 ms before, 0.233-0.234 after) showed none. A full FIFO channel also blocks the
+    receive thread, stalling every key from that peer. Of a 0.33-0.38 ms call on a quiet machine,
+    the codec and handler are ~0.07 ms in-process (bench/bus.py's codec table; more with cold caches on a loaded machine) and
     the rest is the two Zenoh transits and the thread wake-ups on both sides.
     Calls on one client are serialised (a lock); use one client per thread for concurrency.
     """

@@ -9,14 +9,14 @@ from sim.env import Env
 
 
 class Hold:
-    """Holds the gripper where it is, in chunks of ``horizon`` actions; counts its chunks."""
+    """Holds the gripper where it is, in chunks of 16 actions; counts its chunks."""
 
-    def __init__(self, robot, horizon=16):
-        self.robot, self.horizon, self.chunks = robot, horizon, 0
+    def __init__(self, robot):
+        self.robot, self.chunks = robot, 0
 
     def sample(self, obs, noise=None):
         self.chunks += 1
-        return np.tile(self.robot.hold_action(), (self.horizon, 1))
+        return np.tile(self.robot.hold_action(), (16, 1))
 
 
 @pytest.fixture
@@ -31,8 +31,7 @@ def test_an_episode_asks_the_policy_again_every_n_exec_actions(robot, n_exec, ch
     assert (outcome.steps, policy.chunks, outcome.success) == (40, chunks, False)
 
 
-@pytest.mark.parametrize(("n_exec", "horizon", "message"), [(0, 16, "n_exec must be >= 1"),
-                                                             (17, 16, "more than the policy's chunk of 16")])
-def test_an_n_exec_outside_the_chunk_is_refused(robot, n_exec, horizon, message):
+@pytest.mark.parametrize(("n_exec", "message"), [(0, "n_exec must be >= 1"), (17, "more than the policy's chunk of 16")])
+def test_an_n_exec_outside_the_chunk_is_refused(robot, n_exec, message):
     with pytest.raises(ValueError, match=message):
-        run_episode(robot, Hold(robot, horizon), "stack", seed=0, n_exec=n_exec)
+        run_episode(robot, Hold(robot), "stack", seed=0, n_exec=n_exec)
