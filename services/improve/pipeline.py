@@ -36,6 +36,18 @@ LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts 
 RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads"})
 
 
+def collect_command(cfg: ImproveConfig, k: int) -> Command:
+    """Round k's shooting rollouts, with the run's loop parameters: a shooter this run did not start
+    (``--connect``) collects by them, not by its own."""
+    return Command(name="collect", args={"seeds": cfg.seeds("collect", cfg.n_rollouts, k), "round": k,
+                                         "dataset": f"round-{k}", "params": cfg.shooting().to_wire()})
+
+
+def evaluate_command(cfg: ImproveConfig) -> Command:
+    """The unaided evaluation on the run's evaluation seeds, executing as many actions per chunk as it collects."""
+    return Command(name="evaluate", args={"seeds": cfg.seeds("eval", cfg.n_eval), "n_exec": cfg.shooting().n_exec})
+
+
 class SettingsMismatch(ValueError):
     """A run directory resumed with settings other than the ones it was started with."""
 
@@ -207,7 +219,7 @@ class Experiment:
     def _evaluate(self, label: str) -> dict[str, Any]:
         seeds = self.cfg.seeds("eval", self.cfg.n_eval)
         data = self._with_bar(f"evaluate {label}", len(seeds), lambda: self.evaluate_client.call(
-            Command(name="evaluate", args={"seeds": seeds})))
+            evaluate_command(self.cfg)))
         low, high = data["success"]["ci95"]
         self.say(f"  unaided success {data['success']['mean']:.2f} [{low:.2f}, {high:.2f}] "
                  f"progress {data['progress']['mean']:.2f} (N={len(seeds)})")
@@ -227,7 +239,7 @@ class Experiment:
             self.events.clear()
         started = time.monotonic()
         collected = self._with_bar(f"round {k} shooting rollouts", len(seeds), lambda: self.collect_client.call(
-            Command(name="collect", args={"seeds": seeds, "round": k, "dataset": f"round-{k}"})))
+            collect_command(cfg, k)))
         collect_s = time.monotonic() - started
         listing = self.flush.call(Command(name="flush", args={"timeout_s": 60})).data
         with self._events_lock:

@@ -98,7 +98,7 @@ def _eval_remote(args: argparse.Namespace, seeds: list[int]) -> tuple[Evaluation
         evaluate = _shooter(bus, args, "evaluate")
         outcomes, checkpoints = [], set()
         for seed in (bar := tqdm(seeds, desc=f"eval via shooter/{args.robot}", unit="ep")):
-            reply = evaluate({"seeds": [seed]})
+            reply = evaluate({"seeds": [seed], "n_exec": args.n_exec})
             outcomes += [EpisodeOutcome.from_dict(e) for e in reply["episodes"]]
             checkpoints.add(reply.get("checkpoint") or "?")
             bar.set_postfix(success=f"{sum(o.success for o in outcomes)}/{len(outcomes)}")
@@ -113,7 +113,7 @@ def eval_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", default="stack3", help="sim task (in-process evaluation)")
     parser.add_argument("--cameras", default="", help="cameras of the in-process sim (an rgb policy needs front,wrist)")
     parser.add_argument("--n-exec", type=int, default=0,
-                        help="actions executed per chunk (in-process; 0: as skillshot improve runs the task, 8)")
+                        help="actions executed per chunk (0: as skillshot improve runs --task, 8)")
     parser.add_argument("--torch-threads", type=int, default=1,
                         help="torch threads of the in-process policy (1: batch-1 inference gains nothing from more)")
     parser.add_argument("--episodes", type=int, default=0, help="N (0: the task's default, 30 Stack-3 / 20 else)")

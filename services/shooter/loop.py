@@ -74,6 +74,25 @@ class ShootingParams:
         if self.max_retries < 0 or self.complete_check_every < 0 or self.verify_every < 0:
             raise ValueError("max_retries, complete_check_every and verify_every must be >= 0")
 
+    def to_wire(self) -> dict[str, Any]:
+        """The parameters a job sends with a ``collect`` request (``shoot`` is the request's own flag)."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k != "shoot"}
+
+    @classmethod
+    def from_wire(cls, data: Any, shoot: bool) -> ShootingParams:
+        """Parameters from a request (:meth:`to_wire`'s dict); ValueError names an unknown or mistyped one."""
+        if not isinstance(data, dict):
+            raise ValueError(f"args.params must be a mapping of loop parameters, got {type(data).__name__}")
+        fields = {f.name: f.type for f in dataclasses.fields(cls) if f.name != "shoot"}
+        unknown = sorted(set(data) - set(fields))
+        if unknown:
+            raise ValueError(f"args.params: unknown loop parameters {unknown}; known: {sorted(fields)}")
+        for name, value in data.items():
+            wanted = {"int": int, "float": (int, float), "bool": bool}[fields[name]]
+            if isinstance(value, bool) != (fields[name] == "bool") or not isinstance(value, wanted):
+                raise ValueError(f"args.params.{name} must be {fields[name]}, got {value!r}")
+        return cls(**data, shoot=shoot)
+
 
 @dataclasses.dataclass
 class Segment:

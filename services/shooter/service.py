@@ -2,11 +2,15 @@
 
 Queries at ``srv/shooter/<robot>/<op>``:
 
-* ``collect`` — Command{seeds, round, dataset, kind="shooting", shoot=True}: one rollout per
-  seed through :class:`ShootingLoop`; replies with each rollout's summary. Events go to the
+* ``collect`` — Command{seeds, round, dataset, kind="shooting", shoot=True, params}: one rollout
+  per seed through :class:`ShootingLoop`; replies with each rollout's summary. Events go to the
   robot's ``events`` key (the recorder turns them and the sim's frames into datasets).
-* ``evaluate`` — Command{seeds}: the task policy alone, scored by the sim's ground truth;
+* ``evaluate`` — Command{seeds, n_exec}: the task policy alone, scored by the sim's ground truth;
   replies with success / progress estimates (bootstrap 95 % CIs) and per-episode outcomes.
+
+``params`` (:meth:`ShootingParams.to_wire`) and ``n_exec`` are the job's: a run started against
+a stack it did not launch (``skillshot improve --connect``) collects by its own recorded settings,
+not by whatever the shooter was started with. Without them the shooter's config applies.
 
 Requests run one at a time on a worker thread; a client waits with its own timeout. A service
 that dies mid-rollout ends that rollout as ``failed-infrastructure`` and the next one runs.
@@ -22,7 +26,7 @@ from services.judge.client import JudgeClient
 from services.serving.clients import PolicyClient, SkillLibraryClient, ValueClient
 from services.shooter.config import ShooterConfig
 from services.shooter.evaluate import evaluate
-from services.shooter.loop import RolloutResult, ShootingLoop
+from services.shooter.loop import RolloutResult, ShootingLoop, ShootingParams
 from shared.errors import BusError
 from shared.messages import Command, EpisodeEvent, Reply
 from shared.robot import RemoteRobot
@@ -36,6 +40,12 @@ def _seeds(command: Command) -> list[int]:
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
         raise ValueError(f"args.seeds must be a non-empty list of non-negative ints, got {seeds!r}")
     return seeds
+
+
+def loop_params(command: Command, config: ShooterConfig, shoot: bool) -> ShootingParams:
+    """The loop parameters of one ``collect``: the request's ``params`` if it brings them, else the config's."""
+    given = command.args.get("params")
+    return config.params(shoot) if given is None else ShootingParams.from_wire(given, shoot)
 
 
 class ShooterService(Service):
@@ -80,7 +90,7 @@ class ShooterService(Service):
                                                           judge_complete=False, error=error).summary()
                                             for s in seeds]})
         loop = ShootingLoop(self.robot, self.policy, self.critic if shoot else None, self.skills if shoot else None,
-                            self.judge, self.config.params(shoot), self._emit, instruction, stages)
+                            self.judge, loop_params(command, self.config, shoot), self._emit, instruction, stages)
         results = []
         for seed in seeds:
             # a robot that is restarting gets up to sim_timeout_s to come back before this rollout
@@ -99,7 +109,10 @@ class ShooterService(Service):
     def evaluate(self, command: Command) -> Reply:
         seeds = _seeds(command)
         instruction, _ = self._instruction()
-        evaluation = evaluate(self.robot, self.policy, instruction, seeds, self.config.n_exec)
+        n_exec = command.args.get("n_exec", self.config.n_exec)
+        if isinstance(n_exec, bool) or not isinstance(n_exec, int) or n_exec < 1:
+            raise ValueError(f"args.n_exec must be a positive int, got {n_exec!r}")
+        evaluation = evaluate(self.robot, self.policy, instruction, seeds, n_exec)
         return Reply(data={**evaluation.as_dict(), "checkpoint": self.policy.last_checkpoint})
 
     def describe(self) -> dict[str, Any]:

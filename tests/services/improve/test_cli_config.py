@@ -135,3 +135,17 @@ def test_a_verify_rule_below_the_task_default_sentinel_is_refused():
 
     with pytest.raises(ValueError, match="verify_every"):
         ImproveConfig(task="drawer", verify_every=-2)
+
+
+@pytest.mark.parametrize("task", ["stack3", "drawer"])
+def test_the_runs_requests_carry_its_loop_parameters(task):
+    """A stack ``improve`` did not start (``--connect``) collects and evaluates by the run's settings."""
+    from services.improve.pipeline import collect_command, evaluate_command
+    from services.shooter.loop import ShootingParams
+
+    cfg, _ = _parse(["--task", task, "--policy-exec", "4"])
+    collect = collect_command(cfg, 2)
+    assert ShootingParams.from_wire(collect.args["params"], shoot=True) == cfg.shooting()
+    assert collect.args["seeds"] == cfg.seeds("collect", cfg.n_rollouts, 2) and collect.args["round"] == 2
+    evaluation = evaluate_command(cfg)
+    assert evaluation.args == {"seeds": cfg.seeds("eval", cfg.n_eval), "n_exec": 4}
