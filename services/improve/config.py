@@ -24,7 +24,11 @@ from shared.service import option
 # probing every 8, mean success 0.13 from 20 rollouts (verifying only after c checks or M actions, as in the
 # paper: 0.00), 0.22 from 40 (0.10), 0.27 from 80 (0.07); from 80, every 4 against every 8 on two R_0 pairs: 0.32
 # against 0.27 and 0.32 (0.30 / 0.35 / 0.30) against 0.10. Stack-3 with 80 and 8: 0.17 -> 0.20 -> 0.20 -> 0.17
-# -> 0.23, no gain over 20 for 3x the collection time, so it keeps the paper's rule and 20.
+# -> 0.23, no gain over 20 for 3x the collection time. With 80 and 4, three training seeds paired on the same
+# initial models, the mean of the last three evaluations was 0.27 against 0.21 and the plateau 0.34 against 0.26
+# (ahead on all three seeds), but a run took 20.0-22.6 min here against ~13, past the 20 min; 40 and 4
+# fit (~15 min) and gave 0.24 / 0.29, ahead in progress on every seed but not in success. So Stack-3 keeps the
+# paper's rule and 20 (docs/results/README.md, "Stack-3: Drawer's loop").
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
     "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4},
