@@ -217,9 +217,9 @@ class Experiment:
         return result
 
     def _evaluate(self, label: str) -> dict[str, Any]:
-        seeds = self.cfg.seeds("eval", self.cfg.n_eval)
-        data = self._with_bar(f"evaluate {label}", len(seeds), lambda: self.evaluate_client.call(
-            evaluate_command(self.cfg)))
+        command = evaluate_command(self.cfg)
+        seeds = command.args["seeds"]
+        data = self._with_bar(f"evaluate {label}", len(seeds), lambda: self.evaluate_client.call(command))
         low, high = data["success"]["ci95"]
         self.say(f"  unaided success {data['success']['mean']:.2f} [{low:.2f}, {high:.2f}] "
                  f"progress {data['progress']['mean']:.2f} (N={len(seeds)})")
@@ -231,15 +231,15 @@ class Experiment:
 
     def _round(self, k: int, current: dict[str, Any]) -> dict[str, Any]:
         cfg = self.cfg
-        seeds = cfg.seeds("collect", cfg.n_rollouts, k)
+        command = collect_command(cfg, k)
         if self._round_dir(k).exists():
             self.say(f"[round {k}] discarding the partial data of an interrupted run")
             shutil.rmtree(self._round_dir(k))
         with self._events_lock:
             self.events.clear()
         started = time.monotonic()
-        collected = self._with_bar(f"round {k} shooting rollouts", len(seeds), lambda: self.collect_client.call(
-            collect_command(cfg, k)))
+        collected = self._with_bar(f"round {k} shooting rollouts", len(command.args["seeds"]),
+                                   lambda: self.collect_client.call(command))
         collect_s = time.monotonic() - started
         listing = self.flush.call(Command(name="flush", args={"timeout_s": 60})).data
         with self._events_lock:
