@@ -38,9 +38,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 TARGET_HZ = {"state": 200.0, "rgb": 15.0}
 QUICK_TARGET_S = 180.0
+# one robot: the rate targets are one closed loop's, and the in-process side is one loop
 TINY = {"rounds": 1, "demos": 2, "skill_demos": 2, "labelled_rollouts": 3, "eval_episodes": 1,
         "policy_steps": 30, "skill_steps": 30, "value_steps": 30, "finetune_steps": 5, "batch_size": 32,
-        "threads": 1}
+        "threads": 1, "robots": 1}
 
 
 def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, ImproveConfig]:

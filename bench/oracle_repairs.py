@@ -187,21 +187,28 @@ ARMS = {  # name -> (skills, hand-back); "run" = the run's own round data, not c
 }
 
 
+def _recorded(state: dict[str, Any], rounds: range) -> list[str]:
+    """The datasets the run's rounds recorded (one per robot; a run before several robots: one)."""
+    collected = [state["rounds"][j]["collect"] for j in rounds]
+    paths = [p for c in collected for p in (c["datasets"] if "datasets" in c else [c["dataset"]])]
+    return [p for p in paths if (Path(p) / "meta" / "info.json").exists()]  # all discarded: no dataset
+
+
 def _first_update(state: dict[str, Any], args: argparse.Namespace, name: str, index: int, root: Path,
                   seeds: list[int]) -> tuple[list[dict], list[dict]]:
     """One row: round ``args.round`` collected (or the run's own), then its update once per training seed."""
     skills_kind, handback = ARMS[name]
-    earlier = [state["rounds"][j]["collect"]["dataset"] for j in range(args.round)]
+    earlier = _recorded(state, range(args.round))
     parent = _collecting_policy(state, args.round)
     if handback == "run":
         rollouts = state["rounds"][args.round]["collect"]["rollouts"]
-        data = state["rounds"][args.round]["collect"]["dataset"]
+        data = _recorded(state, range(args.round, args.round + 1))
     else:
         out = root / f"arm-{index}"
         rollouts = collect(state, args.round, parent, out / "datasets", args.rollouts, skills_kind, handback,
                            args.handback_c)
-        data = str(out / "datasets" / f"round-{args.round}" / ROBOT)
-    return rollouts, [update_and_evaluate(state, parent, [*earlier, data], seed, root / "checkpoints")[1]
+        data = [str(out / "datasets" / f"round-{args.round}" / ROBOT)]
+    return rollouts, [update_and_evaluate(state, parent, [*earlier, *data], seed, root / "checkpoints")[1]
                       for seed in seeds]
 
 
@@ -210,7 +217,7 @@ def _chain(state: dict[str, Any], args: argparse.Namespace, name: str, index: in
     """``args.chain`` rounds from round ``args.round`` on, each collected by the previous one's update:
     [(rollouts, evaluation)] per round."""
     skills_kind, handback = ARMS[name]
-    data = [state["rounds"][j]["collect"]["dataset"] for j in range(args.round)]
+    data = _recorded(state, range(args.round))
     policy, out = _collecting_policy(state, args.round), root / f"chain-{index}"
     rounds = []
     for k in range(args.round, args.round + args.chain):

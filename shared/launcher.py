@@ -24,7 +24,7 @@ from pathlib import Path
 from shared.bus import DEFAULT_ROUTER_PORT, Bus, BusConfig
 from shared.messages import Command, Reply
 from shared.service import PARENT_ENV, info_key
-from shared.services import ROUTER, SERVICES
+from shared.services import ROUTER, SERVICES, robot_instances
 from shared.signals import StopSignal
 
 STOP_GRACE_S = 5.0
@@ -39,10 +39,20 @@ class Launched:
     process: subprocess.Popen
     tail: deque = field(default_factory=lambda: deque(maxlen=20))
 
+    @property
+    def label(self) -> str:
+        return _label(self.name, self.instance)
+
+
+def _label(name: str, instance: str) -> str:
+    """A service's name, with its instance when it is not the default stack's (``sim-r1``)."""
+    return name if instance == SERVICES[name].instance else f"{name}-{instance}"
+
 
 def _pump_logs(child: Launched, width: int, log_dir: Path | None) -> None:
     assert child.process.stdout is not None
-    sink = open(log_dir / f"{child.name}.log", "a") if log_dir else None  # noqa: SIM115 - closed below
+    label = child.label
+    sink = open(log_dir / f"{label}.log", "a") if log_dir else None  # noqa: SIM115 - closed below
     try:
         for line in child.process.stdout:
             child.tail.append(line.rstrip())
@@ -50,16 +60,16 @@ def _pump_logs(child: Launched, width: int, log_dir: Path | None) -> None:
                 sink.write(line)
                 sink.flush()
             else:
-                sys.stdout.write(f"{child.name:>{width}} | {line}")
+                sys.stdout.write(f"{label:>{width}} | {line}")
                 sys.stdout.flush()
     finally:
         if sink is not None:
             sink.close()
 
 
-def _command(name: str, run_id: str, router: str, host: str, extra: list[str]) -> list[str]:
+def _command(name: str, run_id: str, router: str, host: str, extra: list[str], instance: str | None = None) -> list[str]:
     entry = SERVICES[name]
-    cmd = [sys.executable, "-m", entry.module, "--run-id", run_id, "--instance", entry.instance]
+    cmd = [sys.executable, "-m", entry.module, "--run-id", run_id, "--instance", instance or entry.instance]
     if name == ROUTER:
         cmd += ["--listen", router]
     else:
@@ -70,7 +80,8 @@ def _command(name: str, run_id: str, router: str, host: str, extra: list[str]) -
 class Stack:
     """The running children; :meth:`stop` ends them all (TERM, then KILL after a grace period).
 
-    Logs go to stdout prefixed with the service name, or to ``<log_dir>/<name>.log``.
+    Logs go to stdout prefixed with the service name, or to ``<log_dir>/<name>.log``
+    (``<name>-<instance>.log`` for an instance other than the default stack's).
     """
 
     def __init__(self, log_dir: Path | None = None) -> None:
@@ -79,11 +90,11 @@ class Stack:
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
 
-    def start(self, name: str, cmd: list[str], width: int) -> Launched:
+    def start(self, name: str, cmd: list[str], width: int, instance: str | None = None) -> Launched:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
         process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                    env=env, start_new_session=True)
-        child = Launched(name, SERVICES[name].instance, process)
+        child = Launched(name, instance or SERVICES[name].instance, process)
         threading.Thread(target=_pump_logs, args=(child, width, self.log_dir), daemon=True).start()
         self.children.append(child)
         return child
@@ -131,8 +142,11 @@ class StackFailed(RuntimeError):
 
 def launch(names: list[str], run_id: str, host: str = "127.0.0.1", port: int = DEFAULT_ROUTER_PORT,
            extra_args: dict[str, list[str]] | None = None, timeout: float = 60.0,
-           log_dir: Path | None = None) -> tuple[Stack, Bus]:
+           log_dir: Path | None = None, instances: dict[str, tuple[str, ...]] | None = None) -> tuple[Stack, Bus]:
     """Start ``names`` (the router first if listed) and wait until all are live.
+
+    ``instances`` names the copies of a service to start (``{"sim": ("r0", "r1")}``: two robots);
+    a service it does not list runs once, as the default stack's instance.
 
     Returns the stack and a Bus joined to it; the caller stops both. Raises :class:`StackFailed`
     naming the services that failed, after stopping what was started.
@@ -141,8 +155,11 @@ def launch(names: list[str], run_id: str, host: str = "127.0.0.1", port: int = D
     if unknown:
         raise ValueError(f"unknown service(s) {unknown}; known: {list(SERVICES)}")
     router = f"tcp/{host}:{port}"
-    width = max(len(n) for n in names)
-    extra_args = extra_args or {}
+    extra_args, instances = extra_args or {}, instances or {}
+    copies = {n: tuple(instances.get(n) or (SERVICES[n].instance,)) for n in names}
+    if ROUTER in names and len(copies[ROUTER]) != 1:
+        raise ValueError("the stack has one router")
+    width = max(len(_label(n, i)) for n, c in copies.items() for i in c)
     stack = Stack(log_dir)
     bus = None
     try:
@@ -150,13 +167,14 @@ def launch(names: list[str], run_id: str, host: str = "127.0.0.1", port: int = D
             stack.start(ROUTER, _command(ROUTER, run_id, router, host, extra_args.get(ROUTER, [])), width)
         bus = Bus(BusConfig(mode="peer", connect=(router,), listen=(f"tcp/{host}:0",)), run_id)
         for name in names:
-            if name != ROUTER:
-                stack.start(name, _command(name, run_id, router, host, extra_args.get(name, [])), width)
-        expected = {(n, SERVICES[n].instance) for n in names}
+            for instance in copies[name] if name != ROUTER else ():
+                stack.start(name, _command(name, run_id, router, host, extra_args.get(name, []), instance), width,
+                            instance)
+        expected = {(n, i) for n in names for i in copies[n]}
         missing = _wait_live(bus, stack, expected, timeout)
         if missing or stack.exited():
             _report_failure(stack, missing, timeout)
-            failed = sorted({c.name for c in stack.exited()} | {role for role, _ in missing})
+            failed = sorted({c.label for c in stack.exited()} | {_label(role, i) for role, i in missing})
             raise StackFailed(f"service(s) failed to start: {', '.join(failed)}")
         return stack, bus
     except BaseException:
@@ -170,9 +188,9 @@ def _report_failure(stack: Stack, missing: set[tuple[str, str]], timeout: float)
     for child in stack.children:
         code = child.process.poll()
         if code is not None:
-            print(f"\nFAILED: {child.name} exited with code {code}. Last log lines:", file=sys.stderr)
+            print(f"\nFAILED: {child.label} exited with code {code}. Last log lines:", file=sys.stderr)
         elif (child.name, child.instance) in missing:
-            print(f"\nFAILED: {child.name} is running but not live after {timeout:.0f} s. Last log lines:",
+            print(f"\nFAILED: {child.label} is running but not live after {timeout:.0f} s. Last log lines:",
                   file=sys.stderr)
         else:
             continue
@@ -189,7 +207,11 @@ def up(argv: list[str]) -> int:
     parser.add_argument("--port", type=int, default=DEFAULT_ROUTER_PORT, help="router port")
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for all services to be live")
     parser.add_argument("--check", action="store_true", help="exit 0 once every service is live (health check)")
+    parser.add_argument("--robots", type=int, default=1,
+                        help="robots: a sim and a shooter each, instances r0, r1, ... (the other services are shared)")
     args = parser.parse_args(argv)
+    if args.robots < 1:
+        parser.error(f"--robots must be >= 1, got {args.robots}")
 
     names = [n.strip() for n in args.services.split(",") if n.strip()]
     unknown = [n for n in names if n not in SERVICES]
@@ -203,23 +225,25 @@ def _run_stack(args: argparse.Namespace, names: list[str], stop: StopSignal) -> 
     """Launch ``names``, report them live, and keep them up until ``stop`` or (``--check``) at once."""
     started = time.monotonic()
     try:
-        stack, bus = launch(names, args.run_id, args.host, args.port, timeout=args.timeout)
+        stack, bus = launch(names, args.run_id, args.host, args.port, timeout=args.timeout,
+                            instances=robot_instances(args.robots))
     except StackFailed:
         return 1
     try:
         elapsed = time.monotonic() - started
-        print(f"\nskillshot up: all {len(names)} services live on run {args.run_id!r} in {elapsed:.2f} s "
+        members = sorted((child.name, child.instance) for child in stack.children)
+        print(f"\nskillshot up: all {len(members)} services live on run {args.run_id!r} in {elapsed:.2f} s "
               f"(router tcp/{args.host}:{args.port})")
-        _print_table(bus, sorted((n, SERVICES[n].instance) for n in names))
+        _print_table(bus, members)
         if args.check:
             return 0
         print("Ctrl-C stops the stack.")
         reported: set[str] = set()
         while not stop.wait(0.5):
             for child in stack.exited():
-                if child.name not in reported:
-                    reported.add(child.name)
-                    print(f"\nWARNING: {child.name} exited with code {child.process.returncode}", file=sys.stderr)
+                if child.label not in reported:
+                    reported.add(child.label)
+                    print(f"\nWARNING: {child.label} exited with code {child.process.returncode}", file=sys.stderr)
         return 0
     finally:
         bus.close()

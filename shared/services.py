@@ -3,6 +3,7 @@ the test that checks compose.yaml all read this table, so they cannot drift apar
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 
@@ -36,3 +37,27 @@ SERVICES: dict[str, ServiceEntry] = {
 }
 
 ROUTER = "router"
+# One of each per robot (instances r0, r1, ...); the other services are shared by every robot.
+ROBOT_SERVICES = ("sim", "shooter")
+
+
+def robot_ids(count: int) -> tuple[str, ...]:
+    """The instances of ``count`` robots' sims and shooters: ``r0`` (the default stack's), ``r1``, ..."""
+    if count < 1:
+        raise ValueError(f"a stack has at least one robot, got {count}")
+    return tuple(f"r{i}" for i in range(count))
+
+
+def live_robots(live: Iterable[tuple[str, str]]) -> int:
+    """How many robots a running stack has: the live (role, instance) pairs hold a sim and a shooter for
+    each of r0 .. r{n-1} (a gap ends the count)."""
+    live = set(live)
+    count = 0
+    while all((name, f"r{count}") in live for name in ROBOT_SERVICES):
+        count += 1
+    return count
+
+
+def robot_instances(count: int) -> dict[str, tuple[str, ...]]:
+    """``launch``'s ``instances`` for a stack of ``count`` robots."""
+    return {name: robot_ids(count) for name in ROBOT_SERVICES}

@@ -1,8 +1,8 @@
 """``skillshot improve``: bring up the stack, make the initial data and models, run K rounds, report.
 
-    skillshot improve --task stack3            # the default experiment (~20 min on 2 cores)
+    skillshot improve --task stack3            # the default experiment (~16 min on 2 cores, two robots)
     skillshot improve --task drawer --quick    # a short one (~3 min)
-    skillshot improve --task stack3 --connect tcp/<router>:7447 --run-id R   # on a running stack
+    skillshot improve --task stack3 --connect tcp/<router>:7447 --run-id R   # on a running stack, its robots
 
 Re-running the same command resumes: finished phases and rounds are kept in ``<out>/state.json``.
 """
@@ -16,11 +16,12 @@ import sys
 import time
 
 from services.improve.config import QUICK, ImproveConfig
-from services.improve.pipeline import Experiment, SettingsMismatch
+from services.improve.pipeline import Experiment, SettingsMismatch, StackIncomplete
 from services.improve.report import write
 from shared.bus import Bus, BusConfig
 from shared.launcher import StackFailed, launch
 from shared.ports import free_port
+from shared.services import live_robots, robot_instances
 
 STACK = ["router", "sim", "policy", "skills", "value", "judge", "recorder", "trainer", "shooter"]
 RUN_ID = "improve"
@@ -70,6 +71,12 @@ def _stack_args(cfg: ImproveConfig) -> dict[str, list[str]]:
     }
 
 
+def on_connected_stack(cfg: ImproveConfig, live: list[tuple[str, str]]) -> ImproveConfig:
+    """The run on a stack it did not start: robots left to the default (0) become every robot the stack has
+    (``live``: its live (role, instance) pairs); with none live, one, and the run then names what is missing."""
+    return dataclasses.replace(cfg, robots=max(1, live_robots(live))) if cfg.robots == 0 else cfg
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         cfg, args = _parse(list(sys.argv[1:] if argv is None else argv))
@@ -87,12 +94,13 @@ def main(argv: list[str] | None = None) -> int:
     stack = None
     if args.connect:
         bus = Bus(BusConfig(mode="client", connect=(args.connect,)), args.run_id)
+        cfg = on_connected_stack(cfg, bus.alive(2.0))
     else:
         port = cfg.port or free_port()
         print(f"skillshot improve: starting the stack (router tcp/127.0.0.1:{port}, logs in {cfg.root / 'logs'})")
         try:
             stack, bus = launch(STACK, RUN_ID, port=port, extra_args=_stack_args(cfg), timeout=120,
-                                log_dir=cfg.root / "logs")
+                                log_dir=cfg.root / "logs", instances=robot_instances(cfg.n_robots))
         except StackFailed as exc:
             print(f"skillshot improve: {exc}", file=sys.stderr)
             return 1
@@ -106,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     except SettingsMismatch as exc:
         print(f"skillshot improve: {exc}", file=sys.stderr)
         return 2
+    except StackIncomplete as exc:
+        print(f"skillshot improve: {exc}", file=sys.stderr)
+        return 1
     finally:
         bus.close()
         if stack is not None:

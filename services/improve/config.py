@@ -17,25 +17,27 @@ from shared.service import option
 # only complete when the policy gets a stage or two right by itself. Drawer: 0.00 from 10 (the paper's 0/20).
 # Stack-3 from the same 400 demos trained longer than 3,000 steps (~18 passes over its 42k frames): 6,000 gave 0.20 /
 # 0.56 (success / progress, 20 seeds); means over 3 training seeds, 30 seeds: 3,000 0.06 / 0.35, 8,000 0.19 / 0.50,
-# 12,000 0.13 / 0.55 (docs/results/README.md). 8,000 (~2 min here) keeps the default run within 20 min: 12.7 min
-# on a quiet machine (docs/results/stack3-8k-default; 12,000: 16.1 min, and 21.5 without the fused optimiser).
+# 12,000 0.13 / 0.55 (docs/results/README.md). 8,000 (~2 min here) kept the default run of the time (20
+# rollouts, the paper's verify rule) within 20 min: 12.7 min on a quiet machine (docs/results/stack3-8k-default;
+# 12,000: 16.1 min, and 21.5 without the fused optimiser).
 # Drawer's loop: 80 shooting rollouts per round (the paper collects 21-81 per task) with the judge also asked
 # every 4 skill actions. First update, 3 training seeds, paired on the same initial models (docs/results):
 # probing every 8, mean success 0.13 from 20 rollouts (verifying only after c checks or M actions, as in the
 # paper: 0.00), 0.22 from 40 (0.10), 0.27 from 80 (0.07); from 80, every 4 against every 8 on two R_0 pairs: 0.32
 # against 0.27 and 0.32 (0.30 / 0.35 / 0.30) against 0.10. Stack-3 with 80 and 8: 0.17 -> 0.20 -> 0.20 -> 0.17
-# -> 0.23, no gain over 20 for 3x the collection time. With 80 and 4, three training seeds paired on the same
-# initial models, the mean of the last three evaluations was 0.27 against 0.21 and the plateau 0.34 against 0.26
-# (ahead on all three seeds), but a run took 20.0-22.6 min here against ~13, past the issue's 20 min; 40 and 4
-# fit (~15 min) and gave 0.24 / 0.29, ahead in progress on every seed but not in success. So Stack-3 keeps the
-# paper's rule and 20 (docs/results/README.md, "Stack-3: Drawer's loop").
+# -> 0.23, no gain over 20 for 3x the collection time. Stack-3 with 80 and 4, six runs from nothing on three
+# training seeds' initial models (docs/results/README.md, "Stack-3: Drawer's loop"): plateau 0.31 and mean of
+# the last three evaluations 0.25 on average, against 0.26 / 0.21 for 20 and the paper's rule from the same
+# models; +23 to +27 points in two of six. On one robot a run took 20.0-22.6 min here, past the issue's 20; on
+# two robots side by side 15.5-16.1 min, so Stack-3 collects on two.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
-    "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000},
+    "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000, "rollouts": 80, "verify_every": 4,
+               "robots": 2},
     "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4},
 }
 # What a setting left at its "task's default" value means on a task TASK_DEFAULTS does not set it for.
 DEFAULTS_ELSEWHERE: dict[str, int] = {"demos": 10, "policy_steps": 3000, "rollouts": 20, "verify_every": 0,
-                                      "policy_exec": 8, "eval_episodes": 20}
+                                      "policy_exec": 8, "eval_episodes": 20, "robots": 1}
 
 
 def task_default(task: str, name: str) -> int:
@@ -53,7 +55,7 @@ COMPLETE_CHECK_EVERY = 2
 # A run recorded before a setting existed ran with this value of it (what the code did then).
 SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
                                                    "policy_masked_proprio": [], "verify_every": 0,
-                                                   "policy_exec": 8}
+                                                   "policy_exec": 8, "robots": 1}
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -81,11 +83,12 @@ class ImproveConfig:
     # finished its lift (services/learning/README.md).
     skill_hold_steps: int = option(24, "steps of the expert recorded after a skill demo's stage is done")
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
-    rollouts: int = option(0, "shooting rollouts per round (0: the task's default, 80 on Drawer, 20 elsewhere)")
+    rollouts: int = option(0, "shooting rollouts per round (0: the task's default, 80 on Stack-3 and Drawer, 20 "
+                                  "elsewhere)")
     # Drawer, 3 seeds x 4 rounds of 20 rollouts paired against 0: 8 gave progress 0.34 against 0.20 and success
     # 0.13 against 0.03; Stack-3: no clear change, more rollouts discarded (docs/results/README.md).
     verify_every: int = option(-1, "the shooter also asks the judge to verify every N skill actions of a trial "
-                                   "(-1: the task's default, 4 on Drawer, 0 elsewhere; 0: only after c "
+                                   "(-1: the task's default, 4 on Stack-3 and Drawer, 0 elsewhere; 0: only after c "
                                    "non-negative checks or M actions, as in the paper)")
     # Drawer's first update, 3 training seeds each (docs/results/README.md): collected and evaluated at 8, mean
     # success 0.10; the same checkpoints evaluated at 4, 0.23 (the initial policy 0.05 -> 0.00); collected and
@@ -121,6 +124,13 @@ class ImproveConfig:
     judge: str = option("sim-truth", "judge backend: sim-truth, openai or gemini")
     seed: int = option(0, "training seed (the data's seed ranges are fixed: SEED_BASE)")
     port: int = option(0, "router port of the stack this run starts (0: pick a free one)")
+    # Stack-3 on this 2-core machine, 80 rollouts per round: collection 88 s against 137 s a round and an
+    # evaluation 19 s against 35 s of wall time (one robot; the model servers batch both robots' requests).
+    # Rollouts then interleave on the servers, so a run with more than one robot is not bit-reproducible (float
+    # rounding differs by batch, the servers' noise is drawn in arrival order); with one it is.
+    robots: int = option(0, "robots (sim + shooter pairs) that collect and evaluate side by side, each round's "
+                            "seeds dealt between them (0: the task's default, 2 on Stack-3, 1 elsewhere; with "
+                            "--connect, every robot of the running stack)")
     threads: int = option(2, "CPU cores the run's own work uses: torch threads for training, processes for the "
                              "expert demos (the demos are the same whatever the number)")
 
@@ -142,8 +152,8 @@ class ImproveConfig:
             raise ValueError(f"skill_action_noise must be in [0, 0.1) m, got {self.skill_action_noise}")
         if not self.finetune_lr > 0:
             raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
-        if min(self.demos, self.eval_episodes, self.policy_steps, self.rollouts, self.policy_exec) < 0:
-            raise ValueError("demos, eval_episodes, policy_steps, rollouts and policy_exec must be >= 0 "
+        if min(self.demos, self.eval_episodes, self.policy_steps, self.rollouts, self.policy_exec, self.robots) < 0:
+            raise ValueError("demos, eval_episodes, policy_steps, rollouts, policy_exec and robots must be >= 0 "
                              "(0 = the task's default)")
         if self.n_policy_exec > CHUNK_HORIZON:
             raise ValueError(f"policy_exec must be at most a chunk's {CHUNK_HORIZON} actions, got {self.policy_exec}")
@@ -186,8 +196,9 @@ class ImproveConfig:
         """The settings a run directory keeps (``state.json``): a task default is kept as what it resolved
         to, so a resume under a later default is told that it differs."""
         settings = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
-        return {**settings, "policy_steps": self.n_policy_steps, "rollouts": self.n_rollouts,
-                "verify_every": self.n_verify_every, "policy_exec": self.n_policy_exec}  # lists: as state.json gives them back
+        return {**settings, "policy_steps": self.n_policy_steps, "rollouts": self.n_rollouts,  # lists: as state.json
+                "verify_every": self.n_verify_every, "policy_exec": self.n_policy_exec,  # gives them back
+                "robots": self.n_robots}
 
     @property
     def n_policy_steps(self) -> int:
@@ -230,6 +241,17 @@ class ImproveConfig:
     @property
     def root(self) -> Path:
         return Path(self.out)
+
+    @property
+    def robot_ids(self) -> tuple[str, ...]:
+        """The run's robots: the instances of its sim and shooter pairs."""
+        from shared.services import robot_ids
+
+        return robot_ids(self.n_robots)
+
+    @property
+    def n_robots(self) -> int:
+        return self.robots or self._task_default("robots")
 
     def seeds(self, kind: str, count: int, round_index: int = 0) -> list[int]:
         base = SEED_BASE[kind] + (round_index * 1000 if kind == "collect" else 0)

@@ -23,17 +23,18 @@ from tqdm import tqdm
 
 from services.improve import initial
 from services.improve.config import SETTINGS_BEFORE_THEY_EXISTED, ImproveConfig
+from services.improve.robots import merge_collected, merge_evaluations, on_robots
 from services.trainer.data import DataPart
 from services.trainer.jobs import TrainJob
 from shared.bus import Bus
 from shared.messages import CheckpointAnnouncement, Command, EpisodeEvent, Reply
+from shared.services import ROBOT_SERVICES
 
-ROBOT = "r0"
 LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts bound every step inside it
 
 
 # Settings a resumed run may change: they do not alter what the finished phases produced.
-RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads"})
+RESUMABLE_CHANGES = frozenset({"rounds", "out", "port", "threads", "robots"})
 
 
 def collect_command(cfg: ImproveConfig, k: int) -> Command:
@@ -50,6 +51,10 @@ def evaluate_command(cfg: ImproveConfig) -> Command:
 
 class SettingsMismatch(ValueError):
     """A run directory resumed with settings other than the ones it was started with."""
+
+
+class StackIncomplete(RuntimeError):
+    """The stack lacks a robot the run collects with (``--robots N`` needs sims and shooters r0 .. r{N-1})."""
 
 
 class State:
@@ -103,23 +108,27 @@ class Experiment:
         op = lambda role, instance, name, timeout=LONG_S: bus.client(  # noqa: E731
             keys.service_op(role, instance, name), Reply, role, timeout)
         self.trainer = op("trainer", "0", "train")
-        self.collect_client = op("shooter", ROBOT, "collect")
-        self.evaluate_client = op("shooter", ROBOT, "evaluate")
+        self.robots = config.robot_ids
+        self.collect_clients = {r: op("shooter", r, "collect").call for r in self.robots}
+        self.evaluate_clients = {r: op("shooter", r, "evaluate").call for r in self.robots}
         self.flush = op("recorder", "0", "flush", 120.0)
         self.info = {role: op(role, "0", "info", 10.0) for role in ("policy", "skills", "value")}
         self.announcers: dict[str, Any] = {}
         self.events: list[EpisodeEvent] = []
         self._events_lock = threading.Lock()
-        bus.on_message(keys.events(ROBOT), EpisodeEvent, self._on_event)
+        for robot in self.robots:
+            bus.on_message(keys.events(robot), EpisodeEvent, self._on_event)
         self._bar: tqdm | None = None
 
     # --- plumbing --------------------------------------------------------------------------
 
     def _on_event(self, event: EpisodeEvent) -> None:
+        """On Zenoh's callback thread: every robot's events arrive here, concurrently."""
         with self._events_lock:
             self.events.append(event)
-        if self._bar is not None and event.kind in ("episode_end", "discard"):
-            self._bar.update(1)
+            bar = self._bar
+            if bar is not None and event.kind in ("episode_end", "discard"):
+                bar.update(1)
 
     def _timed(self, phase: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
         finished = self.state.done(phase)
@@ -151,13 +160,16 @@ class Experiment:
             time.sleep(0.2)
         raise TimeoutError(f"the {role} server did not load checkpoint {checkpoint_id} within {timeout:.0f} s")
 
-    def _with_bar(self, desc: str, total: int, call: Callable[[], Reply]) -> dict[str, Any]:
-        self._bar = tqdm(total=total, desc=desc, unit="ep")
+    def _with_bar(self, desc: str, total: int, call: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        bar = tqdm(total=total, desc=desc, unit="ep")
+        with self._events_lock:
+            self._bar = bar
         try:
-            return call().data
+            return call()
         finally:
-            self._bar.close()
-            self._bar = None
+            with self._events_lock:
+                self._bar = None
+            bar.close()
 
     def _path(self, name: str) -> Path:
         """Initial data (D_0, skill demos, labelled rollouts) beside the recorder's rounds.
@@ -169,8 +181,18 @@ class Experiment:
 
     # --- phases ----------------------------------------------------------------------------
 
+    def check_robots(self, timeout: float = 2.0) -> None:
+        """Raise :class:`StackIncomplete` naming every robot service of the run that is not live."""
+        live = set(self.bus.alive(timeout))
+        missing = [f"{role}/{robot}" for robot in self.robots for role in ROBOT_SERVICES
+                   if (role, robot) not in live]
+        if missing:
+            raise StackIncomplete(f"the stack has no live {', '.join(missing)}: a run with robots {len(self.robots)} "
+                                  f"needs a sim and a shooter for each of {', '.join(self.robots)}")
+
     def run(self) -> dict[str, Any]:
         cfg = self.cfg
+        self.check_robots()
         self.root.mkdir(parents=True, exist_ok=True)
         self.state.adopt(cfg.recorded())
         d0 = self._path("d0")
@@ -219,35 +241,44 @@ class Experiment:
     def _evaluate(self, label: str) -> dict[str, Any]:
         command = evaluate_command(self.cfg)
         seeds = command.args["seeds"]
-        data = self._with_bar(f"evaluate {label}", len(seeds), lambda: self.evaluate_client.call(command))
+        data = self._with_bar(f"evaluate {label}", len(seeds), lambda: merge_evaluations(
+            seeds, on_robots(command, self.evaluate_clients, self.robots)))
         low, high = data["success"]["ci95"]
         self.say(f"  unaided success {data['success']['mean']:.2f} [{low:.2f}, {high:.2f}] "
                  f"progress {data['progress']['mean']:.2f} (N={len(seeds)})")
         return data
 
-    def _round_dir(self, k: int) -> Path:
-        """Where the recorder writes round k's rollouts (``--root <out>/datasets``)."""
-        return self.root / "datasets" / self.bus.keys.run_id / f"round-{k}" / ROBOT
+    def _round_root(self, k: int) -> Path:
+        """Where the recorder writes round k's rollouts (``--root <out>/datasets``): a dataset and a Rerun
+        recording per robot."""
+        return self.root / "datasets" / self.bus.keys.run_id / f"round-{k}"
+
+    def _round_dirs(self, k: int) -> list[Path]:
+        """Round k's datasets: every robot's there, whatever the number of robots now."""
+        root = self._round_root(k)
+        return sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
 
     def _round(self, k: int, current: dict[str, Any]) -> dict[str, Any]:
         cfg = self.cfg
         command = collect_command(cfg, k)
-        if self._round_dir(k).exists():
+        partial = self._round_root(k)
+        if partial.exists():  # every robot's dataset and Rerun recording of an interrupted attempt
             self.say(f"[round {k}] discarding the partial data of an interrupted run")
-            shutil.rmtree(self._round_dir(k))
+            shutil.rmtree(partial)
         with self._events_lock:
             self.events.clear()
         started = time.monotonic()
-        collected = self._with_bar(f"round {k} shooting rollouts", len(command.args["seeds"]),
-                                   lambda: self.collect_client.call(command))
+        seeds = command.args["seeds"]
+        collected = self._with_bar(f"round {k} shooting rollouts", len(seeds), lambda: merge_collected(
+            seeds, on_robots(command, self.collect_clients, self.robots)))
         collect_s = time.monotonic() - started
         listing = self.flush.call(Command(name="flush", args={"timeout_s": 60})).data
         with self._events_lock:
             events = list(self.events)
-        round_data = self._round_dir(k)
+        round_data = self._round_dirs(k)
         parts = [DataPart(str(self._path("d0")))]
-        parts += [DataPart(str(self._round_dir(j)), take="repairs")
-                  for j in range(k + 1) if (self._round_dir(j) / "meta" / "info.json").exists()]
+        parts += [DataPart(str(path), take="repairs") for j in range(k + 1) for path in self._round_dirs(j)
+                  if (path / "meta" / "info.json").exists()]
         started = time.monotonic()
         update = self._train(TrainJob(kind="policy", data=tuple(parts), out=str(self.root / "checkpoints"),
                                       parent=current["path"], announce=f"policy/{cfg.task}",
@@ -261,8 +292,9 @@ class Experiment:
 
         steps = sum(r["steps"] for r in collected["rollouts"])
         record = {"round": k, "collect": {"rollouts": collected["rollouts"], "wall_s": round(collect_s, 2),
-                                          "control_hz": round(steps / collect_s, 1) if collect_s else None,
-                                          "dataset": str(round_data), "recorder": listing},
+                                          "control_hz": collected["control_hz"], "robots": len(self.robots),
+                                          "actions_per_s": round(steps / collect_s, 1) if collect_s else None,
+                                          "datasets": [str(p) for p in round_data], "recorder": listing},
                   "update": update, "eval": evaluation, "audit": rollout_audit(events)}
         self.state.data["rounds"].append(record)
         self.state.save()

@@ -52,6 +52,7 @@ def rows(state: dict[str, Any]) -> list[dict[str, Any]]:
                     "collect_s": record["collect"]["wall_s"], "update_s": record["update"].get("wall_s"),
                     "eval_s": record["eval"].get("wall_s"), "control_hz": record["collect"].get("control_hz"),
                     "steps": sum(r["steps"] for r in rollouts), "timings_s": total_timings(rollouts),
+                    "robots": record["collect"].get("robots", 1),
                     "audit": record["audit"]})
     return out
 
@@ -62,15 +63,17 @@ def _ci(estimate: dict[str, Any]) -> str:
 
 
 def _timing_table(rounds: list[dict[str, Any]]) -> list[str]:
-    """Where the shooting rollouts' wall time went, per executed action (the critic's checks of skill
-    chunks run while the robot executes them, so the parts may add up to more than the total)."""
+    """Where the shooting rollouts' wall time went, per executed action of one robot (the critic's checks
+    of skill chunks run while the robot executes them, so the parts may add up to more than the total)."""
     lines = ["", "## Where the shooting rollouts' time goes (ms per executed action)", "",
              "| round | " + " | ".join(TIMED_COMPONENTS) + " | total |", "|---" * (len(TIMED_COMPONENTS) + 2) + "|"]
     for r in rounds:
         if not r["steps"]:
             continue
         cells = [f"{1e3 * r['timings_s'][c] / r['steps']:.2f}" for c in TIMED_COMPONENTS]
-        lines.append(f"| {r['round']} | " + " | ".join(cells) + f" | {1e3 * r['collect_s'] / r['steps']:.2f} |")
+        # one robot's wall time per action: its closed-loop rate (robots collect side by side)
+        total = 1e3 / r["control_hz"] if r.get("control_hz") else 1e3 * r["collect_s"] / r["steps"]
+        lines.append(f"| {r['round']} | " + " | ".join(cells) + f" | {total:.2f} |")
     return lines
 
 
@@ -115,6 +118,18 @@ def _plot(table: list[dict[str, Any]], path: Path, config: dict[str, Any]) -> No
     plt.close(fig)
 
 
+def _robots(table: list[dict[str, Any]]) -> str:
+    """How many robots collected and evaluated the rounds, when more than one (a run may change its number
+    on a resume)."""
+    counts = [r.get("robots", 1) for r in table[1:]]
+    if not counts or set(counts) == {1}:
+        return ""
+    if len(set(counts)) == 1:
+        return f" on {counts[0]} robots side by side (control rates are per robot)"
+    listed = ", ".join(f"round {r['round']}: {n}" for r, n in zip(table[1:], counts, strict=True))
+    return f" on several robots side by side ({listed}; control rates are per robot)"
+
+
 def _markdown(results: dict[str, Any], config: dict[str, Any]) -> str:
     table = results["rounds"]
     n = table[0]["eval"]["success"]["n"]
@@ -124,7 +139,8 @@ def _markdown(results: dict[str, Any], config: dict[str, Any]) -> str:
         f"Observation config `{config['obs_mode']}`"
         + (" (object poses as policy input: a robomimic-style stand-in for perception)."
            if config["obs_mode"] == "state" else "."),
-        f"{config['n_demos']} expert demos in D_0, {config['rollouts']} shooting rollouts per round, "
+        f"{config['n_demos']} expert demos in D_0, {config['rollouts']} shooting rollouts per round"
+        f"{_robots(table)}, "
         f"judge `{config['judge']}`{_verify_rule(config)}. Unaided evaluation: the task policy alone on {n} fixed "
         "seeds disjoint from demonstration and collection seeds; 95 % bootstrap confidence intervals.",
         "",

@@ -1,5 +1,6 @@
 """`skillshot up` / `skillshot status` as a user runs them."""
 
+import re
 import signal
 import socket
 import subprocess
@@ -21,6 +22,18 @@ def test_up_check_brings_every_service_live_and_stops(run_id, port):
     for name in SERVICES:
         assert f"\n{name} " in result.stdout
     assert "stack stopped" in result.stdout
+
+
+def test_up_starts_a_sim_and_a_shooter_per_robot(run_id, port):
+    result = skillshot("up", "--check", "--run-id", run_id, "--port", str(port), "--services", "router,sim,shooter",
+                       "--robots", "2")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "all 5 services live" in result.stdout
+    for name in ("sim", "shooter"):
+        for robot in ("r0", "r1"):
+            assert re.search(rf"\n{name} +{robot} ", result.stdout), result.stdout
+    refused = skillshot("up", "--check", "--run-id", run_id, "--robots", "0")
+    assert refused.returncode == 2 and "--robots must be >= 1" in refused.stderr
 
 
 def test_up_names_a_service_that_fails_to_start(run_id, port):

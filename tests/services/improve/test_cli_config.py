@@ -107,7 +107,7 @@ def test_the_shooter_started_by_improve_runs_the_loop_the_run_records(argv):
 
 @pytest.mark.parametrize(("argv", "rollouts", "verify_every", "policy_exec"), [
     (["--task", "drawer"], 80, 4, 8),  # Drawer's measured loop
-    (["--task", "stack3"], 20, 0, 8),  # the paper's verify rule
+    (["--task", "stack3"], 80, 4, 8),  # Drawer's loop, on two robots
     (["--task", "drawer", "--verify-every", "0", "--rollouts", "21", "--policy-exec", "4"], 21, 0, 4),  # flags win
     (["--task", "coffee", "--verify-every", "4", "--policy-exec", "2"], 20, 4, 2),
 ])
@@ -128,6 +128,16 @@ def test_a_policy_exec_outside_one_chunk_is_refused(policy_exec):
     assert CHUNK_HORIZON == ModelConfig.horizon  # the bound is the chunk the run's models predict
     with pytest.raises(ValueError, match="policy_exec"):
         ImproveConfig(task="stack3", policy_exec=policy_exec)
+
+
+def test_robots_default_per_task_are_named_r0_r1_and_are_recorded_as_resolved():
+    from services.improve.config import ImproveConfig
+
+    with pytest.raises(ValueError, match="robots must be >= 0"):
+        ImproveConfig(task="drawer", robots=-1)
+    assert ImproveConfig(task="drawer", robots=2).robot_ids == ("r0", "r1")
+    assert ImproveConfig(task="stack3").robot_ids == ("r0", "r1") and ImproveConfig(task="drawer").robot_ids == ("r0",)
+    assert ImproveConfig(task="stack3").recorded()["robots"] == 2
 
 
 def test_a_verify_rule_below_the_task_default_sentinel_is_refused():

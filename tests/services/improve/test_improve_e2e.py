@@ -1,4 +1,5 @@
-"""A tiny `skillshot improve` for real: every service a process on loopback, 2 rounds, killed and resumed."""
+"""A tiny `skillshot improve` for real: every service a process on loopback, 2 rounds, killed and resumed
+(on two robots: the resume deals the rounds' rollouts and evaluations between two sim + shooter pairs)."""
 
 import json
 import signal
@@ -24,7 +25,7 @@ def test_tiny_improve_survives_a_kill_and_resumes_to_a_valid_report(processes, t
     state = json.loads((out / "state.json").read_text())
     assert "eval0" in state["phases"] and len(state["rounds"]) < 2
 
-    second = processes.start(*args)
+    second = processes.start(*args, "--robots", "2")
     assert second.wait(timeout=900) == 0, processes.text(second)
     log = processes.text(second)
     assert "[policy0]" not in log  # finished phases are not redone
@@ -37,12 +38,15 @@ def test_tiny_improve_survives_a_kill_and_resumes_to_a_valid_report(processes, t
         assert sum(statuses.values()) == 2
         # every rollout that was not discarded ended with the judge's completion check (with ground truth)
         assert row["audit"]["completion_checks"] >= statuses["complete"] + statuses["incomplete"]
+    resumed = json.loads((out / "state.json").read_text())["rounds"][-1]
+    assert resumed["collect"]["robots"] == 2
+    assert sorted(r["robot"] for r in resumed["collect"]["rollouts"]) == ["r0", "r1"]
+    assert [e["robot"] for e in resumed["eval"]["episodes"]] == ["r0", "r1"]  # one evaluation episode each
     report = (out / "report.md").read_text()
     assert "| initial |" in report and "Audit against sim ground truth" in report
     assert "time goes (ms per executed action)" in report
     assert (out / "unaided.png").stat().st_size > 0
-    for k in (0, 1):
-        dataset = out / "datasets" / "improve" / f"round-{k}" / "r0"
+    for dataset in sorted((out / "datasets" / "improve").glob("round-*/r*")):
         if (dataset / "meta" / "info.json").exists():  # rollouts that were all discarded leave none
             assert validate(dataset).ok
             reader = DatasetReader(dataset)

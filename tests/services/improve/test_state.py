@@ -20,6 +20,7 @@ def test_the_first_run_records_its_settings(tmp_path):
 def test_a_resume_may_add_rounds_but_not_change_what_finished_phases_used(tmp_path):
     State(tmp_path / "state.json").adopt(settings(tmp_path))
     State(tmp_path / "state.json").adopt(settings(tmp_path, rounds=6, threads=1))  # more rounds: fine
+    State(tmp_path / "state.json").adopt(settings(tmp_path, robots=2))  # the rest of the run on two robots: fine
     with pytest.raises(SettingsMismatch, match=r"finetune_steps 1500 -> 3000.*seed 0 -> 1.*new --out"):
         State(tmp_path / "state.json").adopt(settings(tmp_path, seed=1, finetune_steps=3000))
     assert json.loads((tmp_path / "state.json").read_text())["config"]["seed"] == 0  # the record is kept
