@@ -24,7 +24,7 @@ from pathlib import Path
 from shared.bus import DEFAULT_ROUTER_PORT, Bus, BusConfig
 from shared.messages import Command, Reply
 from shared.service import PARENT_ENV, info_key
-from shared.services import ROUTER, SERVICES, robot_instances
+from shared.services import ROUTER, SERVICES, model_server_args, robot_instances
 from shared.signals import StopSignal
 
 STOP_GRACE_S = 5.0
@@ -225,8 +225,8 @@ def _run_stack(args: argparse.Namespace, names: list[str], stop: StopSignal) -> 
     """Launch ``names``, report them live, and keep them up until ``stop`` or (``--check``) at once."""
     started = time.monotonic()
     try:
-        stack, bus = launch(names, args.run_id, args.host, args.port, timeout=args.timeout,
-                            instances=robot_instances(args.robots))
+        stack, bus = launch(names, args.run_id, args.host, args.port, extra_args=model_server_args(args.robots),
+                            timeout=args.timeout, instances=robot_instances(args.robots))
     except StackFailed:
         return 1
     try:

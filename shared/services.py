@@ -39,6 +39,8 @@ SERVICES: dict[str, ServiceEntry] = {
 ROUTER = "router"
 # One of each per robot (instances r0, r1, ...); the other services are shared by every robot.
 ROBOT_SERVICES = ("sim", "shooter")
+# Shared servers every robot's shooter asks for chunks and values, one request at a time per robot.
+MODEL_SERVERS = ("policy", "skills", "value")
 
 
 def robot_ids(count: int) -> tuple[str, ...]:
@@ -61,3 +63,12 @@ def live_robots(live: Iterable[tuple[str, str]]) -> int:
 def robot_instances(count: int) -> dict[str, tuple[str, ...]]:
     """``launch``'s ``instances`` for a stack of ``count`` robots."""
     return {name: robot_ids(count) for name in ROBOT_SERVICES}
+
+
+def model_server_args(count: int) -> dict[str, list[str]]:
+    """The model servers' flags in a stack of ``count`` robots: with more than one, a batch holds at most one
+    request per robot and always runs at that size, so a robot's chunks and values do not depend on what the
+    others ask alongside (services/serving/noise.py). One robot's requests never share a batch."""
+    if count < 2:
+        return {}
+    return {name: ["--max-batch", str(count), "--fixed-batch"] for name in MODEL_SERVERS}

@@ -21,7 +21,7 @@ from services.improve.report import write
 from shared.bus import Bus, BusConfig
 from shared.launcher import StackFailed, launch
 from shared.ports import free_port
-from shared.services import live_robots, robot_instances
+from shared.services import live_robots, model_server_args, robot_instances
 
 STACK = ["router", "sim", "policy", "skills", "value", "judge", "recorder", "trainer", "shooter"]
 RUN_ID = "improve"
@@ -58,10 +58,12 @@ def _parse(argv: list[str]) -> tuple[ImproveConfig, argparse.Namespace]:
 def _stack_args(cfg: ImproveConfig) -> dict[str, list[str]]:
     cameras = "" if cfg.obs_mode == "state" else "front,wrist"
     shooting = cfg.shooting()
+    servers = model_server_args(cfg.n_robots)
     return {
         "sim": ["--task", cfg.task, "--cameras", cameras],
-        "policy": ["--task", cfg.task],
-        "value": ["--task", cfg.task],
+        "policy": ["--task", cfg.task, *servers.get("policy", [])],
+        "skills": servers.get("skills", []),
+        "value": ["--task", cfg.task, *servers.get("value", [])],
         "judge": ["--backend", cfg.judge],
         "recorder": ["--root", str(cfg.root / "datasets"), "--rerun", "file"],
         "trainer": ["--torch-threads", str(cfg.threads)],

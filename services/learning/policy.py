@@ -62,6 +62,11 @@ class ChunkPolicy(ABC):
     def sample_batch(self, observations: Sequence[Observation], noise: np.ndarray | None = None) -> np.ndarray:
         """float32 ``[B, horizon, action_dim]``; ``noise`` is ``[B, horizon, action_dim]`` or ``None``."""
 
+    @property
+    def noise_shape(self) -> tuple[int, int]:
+        """One chunk's initial noise: ``[horizon, action_dim]``."""
+        return self.spec.horizon, self.spec.action_dim
+
     def sample(self, obs: Observation, noise: np.ndarray | None = None) -> np.ndarray:
         batch_noise = None if noise is None else np.asarray(noise, dtype=np.float32)[None]
         return self.sample_batch([obs], batch_noise)[0]

@@ -110,6 +110,11 @@ class ValueModel(LearnedModel, ChunkCritic):
         target = torch.cat([post_state, value * self.config.value_scale], dim=-1)
         return self.head.loss(target, cond, rng, self.config.time_beta_alpha, self.config.time_beta_beta)
 
+    @property
+    def noise_shape(self) -> tuple[int, int]:
+        """One estimate's initial noise: ``value_samples`` flow samples of the post-chunk proprio and value."""
+        return self.config.value_samples, self.config.proprio_dim + 1
+
     @torch.inference_mode()
     def score_features(self, batch: Mapping[str, Any], noise: np.ndarray | None = None) -> ValueEstimate:
         """Collated features with ``action`` chunks -> estimates; ``noise`` is ``[B, samples, P + 1]``."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from services.serving.chunks import check_against, observation_dict, sample_chunks
+from services.serving.chunks import check_against, observation_dict, request_noise, sample_chunks
 from services.serving.server import ModelServerConfig, ModelService
 from shared.keys import check_segment
 from shared.messages import ActionChunk, PolicyRequest
@@ -36,9 +36,9 @@ class PolicyService(ModelService):
 
     def infer(self, request: PolicyRequest) -> ActionChunk:
         obs = observation_dict(request.observation, request.instruction)
-        model, _ = self.slot.get()
+        model, current = self.slot.get()
         check_against(model, obs)
-        chunk, checkpoint = self.submit((obs, request.noise))
+        chunk, checkpoint = self.submit((obs, request_noise(self, request, model, current)))
         return ActionChunk(actions=chunk, source="policy", checkpoint=checkpoint)
 
     def run_batch(self, items):

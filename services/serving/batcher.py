@@ -6,6 +6,10 @@ thread and hands the others their results. A lone request therefore pays no thre
 requests that arrive while a batch runs wait, and the next leader takes them together. An
 exception in a batch goes to every caller of that batch; callers validate their own request
 before submitting, so one malformed request cannot fail its neighbours.
+
+With ``pad`` every batch runs at ``max_batch`` rows, the missing ones copies of its last request:
+matrix kernels round a row differently by batch size (and on some sizes by its neighbours), so only
+a fixed size makes a request's result independent of what shared its batch.
 """
 
 from __future__ import annotations
@@ -22,10 +26,11 @@ R = TypeVar("R")
 
 
 class Batcher(Generic[T, R]):
-    def __init__(self, run_batch: Callable[[Sequence[T]], Sequence[R]], max_batch: int = 8, name: str = "batcher"):
+    def __init__(self, run_batch: Callable[[Sequence[T]], Sequence[R]], max_batch: int = 8, name: str = "batcher",
+                 pad: bool = False):
         if max_batch < 1:
             raise ValueError(f"max_batch must be >= 1, got {max_batch}")
-        self.run_batch, self.max_batch, self.name = run_batch, max_batch, name
+        self.run_batch, self.max_batch, self.name, self.pad = run_batch, max_batch, name, pad
         self._waiting: deque[tuple[T, Future]] = deque()
         self._changed = threading.Condition()
         self._busy = False
@@ -58,17 +63,18 @@ class Batcher(Generic[T, R]):
 
     def _run(self, batch: list[tuple[T, Future]]) -> None:
         items = [item for item, _ in batch]
+        rows = items + [items[-1]] * (self.max_batch - len(items)) if self.pad else items
         try:
-            results = self.run_batch(items)
-            if len(results) != len(items):
-                raise RuntimeError(f"batch of {len(items)} produced {len(results)} results")
+            results = self.run_batch(rows)
+            if len(results) != len(rows):
+                raise RuntimeError(f"batch of {len(rows)} produced {len(results)} results")
         except BaseException as exc:  # noqa: BLE001 - every waiting caller must learn of it
             for _, future in batch:
                 future.set_exception(exc)
             return
         self.batches += 1
         self.items += len(items)
-        for (_, future), result in zip(batch, results, strict=True):
+        for (_, future), result in zip(batch, results[: len(items)], strict=True):
             future.set_result(result)
 
     def close(self) -> None:

@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from shared.messages import Observation
+from shared.errors import WireError
+from shared.messages import Observation, PolicyRequest
 
 
 def observation_dict(obs: Observation, instruction: str) -> dict[str, Any]:
@@ -21,17 +22,17 @@ def check_against(model: Any, obs: dict[str, Any]) -> None:
     model.spec.check_features(observation_to_features(obs))
 
 
-def sample_chunks(model: Any, items: list[tuple[dict[str, Any], np.ndarray | None]]) -> list[np.ndarray]:
-    """One forward pass per noise kind: requests that bring their own noise (DSRL) and those that do not."""
-    out: list[np.ndarray | None] = [None] * len(items)
-    with_noise = [i for i, (_, noise) in enumerate(items) if noise is not None]
-    without = [i for i, (_, noise) in enumerate(items) if noise is None]
-    if with_noise:
-        chunks = model.sample_batch([items[i][0] for i in with_noise], np.stack([items[i][1] for i in with_noise]))
-        for i, chunk in zip(with_noise, chunks, strict=True):
-            out[i] = chunk
-    if without:
-        chunks = model.sample_batch([items[i][0] for i in without], None)
-        for i, chunk in zip(without, chunks, strict=True):
-            out[i] = chunk
-    return [np.asarray(c, np.float32) for c in out]
+def request_noise(service: Any, request: PolicyRequest, model: Any, checkpoint: str) -> np.ndarray:
+    """The request's own noise, checked against ``model``'s shape (a bad one would fail its whole batch),
+    or its robot's next draw (:meth:`services.serving.server.ModelService.noise`)."""
+    if request.noise is None:
+        return service.noise(request.observation.robot_id, model, checkpoint)
+    if tuple(request.noise.shape) != tuple(model.noise_shape):
+        raise WireError(f"shape {tuple(request.noise.shape)} != the model's {tuple(model.noise_shape)}", "noise")
+    return request.noise
+
+
+def sample_chunks(model: Any, items: list[tuple[dict[str, Any], np.ndarray]]) -> list[np.ndarray]:
+    """One forward pass over (observation, noise) items."""
+    chunks = model.sample_batch([obs for obs, _ in items], np.stack([noise for _, noise in items]))
+    return [np.asarray(chunk, np.float32) for chunk in chunks]

@@ -3,7 +3,8 @@
 A :class:`ModelService` loads its checkpoint at start (or waits for one to be announced),
 follows the model's latched checkpoint key and reloads in the background when a new one is
 announced. A batch takes the model that is current when it starts, so a reload never fails
-or drops a request in flight, and every reply names the checkpoint that produced it.
+or drops a request in flight, and every reply names the checkpoint that produced it. A request
+that brings no initial noise gets the next draw of its robot's own stream (:meth:`ModelService.noise`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from services.serving.batcher import Batcher
+from services.serving.noise import RobotStreams
 from shared.messages import CheckpointAnnouncement
 from shared.service import Service, ServiceConfig, option
 
@@ -34,6 +36,11 @@ class ModelServerConfig(ServiceConfig):
                             "(empty: the server's default for its task)")
     max_batch: int = option(8, "most requests run in one forward pass (those waiting while one runs join the next)")
     torch_threads: int = option(1, "torch intra-op threads for inference")
+    # With several robots the batches vary in size, and so does a row's float rounding: padding makes
+    # a request's result independent of the others' (services/serving/noise.py). The improve pipeline and
+    # `skillshot up --robots N` set it with max_batch N (shared.services.model_server_args).
+    fixed_batch: bool = option(False, "run every batch at max_batch rows (padded), so a request's result does "
+                                      "not depend on what shares its batch")
     request_timeout_s: float = option(30.0, "longest a request may wait for its batch")
 
     def __post_init__(self) -> None:
@@ -129,7 +136,10 @@ class ModelService(Service):
             # (~2.5 s of CPU, three model servers starting beside the rest of a stack on two cores)
             # in the background, so the first reload does not wait for it either.
             threading.Thread(target=_import_learning, name=f"{self.kind}-import", daemon=True).start()
-        self.batcher = Batcher(self.run_batch, self.config.max_batch, name=f"{self.kind}-batcher")
+        self.batcher = Batcher(self.run_batch, self.config.max_batch, name=f"{self.kind}-batcher",
+                               pad=self.config.fixed_batch)
+        self._noise: dict[str, RobotStreams] = {}  # per checkpoint: a reload starts the streams afresh
+        self._noise_lock = threading.Lock()
         self.model_latency = RecentLatencies()
         # handlers wait for their batch: they must not sit on Zenoh's receive thread
         self.handlers = ThreadPoolExecutor(max_workers=max(4, 2 * self.config.max_batch),
@@ -150,6 +160,15 @@ class ModelService(Service):
             self.slot.load(path)
         except Exception:  # a bad checkpoint must not take the server down: keep serving the old one
             log.exception("reload from %s failed; still serving %s", path, self.slot.checkpoint_id)
+
+    def noise(self, robot_id: str, model: Any, checkpoint: str) -> np.ndarray:
+        """Initial noise for a request of ``robot_id`` that brings none: the next draw of that robot's stream
+        for ``checkpoint`` (services/serving/noise.py), shaped as ``model`` takes it."""
+        with self._noise_lock:
+            streams = self._noise.get(checkpoint)
+            if streams is None:
+                streams = self._noise[checkpoint] = RobotStreams(model.config.noise_seed)
+        return streams.normal(robot_id, model.noise_shape)
 
     def submit(self, item: Any) -> Any:
         started = time.perf_counter()

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from services.shooter.interfaces import ChunkSource
+from services.shooter.interfaces import ChunkSource, model_observation
 from services.shooter.metrics import Estimate, bootstrap
 from shared.robot import Robot
 
@@ -42,7 +42,7 @@ def run_episode(robot: Robot, policy: ChunkSource, instruction: str, seed: int, 
     obs, done = result.observation, result.done
     truth = robot.state()
     while not done and not truth["success"]:
-        chunk = policy.sample({"cameras": obs.cameras, "state": obs.state, "instruction": instruction})
+        chunk = policy.sample(model_observation(obs, instruction))
         if n_exec > len(chunk):
             raise ValueError(f"n_exec {n_exec} is more than the policy's chunk of {len(chunk)} actions")
         result = robot.step(np.asarray(chunk, np.float32)[:n_exec], source="policy")

@@ -2,7 +2,7 @@
 
 Observations are the dicts the learning models take:
 ``{"cameras": {name: uint8[H, W, 3]}, "state": {"proprio": f32[P], "objects": f32[O]},
-"instruction": str}``.
+"instruction": str}``, plus ``robot_id`` / ``step`` / ``episode`` for the servers (:func:`model_observation`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from shared.messages import JudgeRequest, JudgeVerdict
+from shared.messages import JudgeRequest, JudgeVerdict, Observation
+
+
+def model_observation(obs: Observation, instruction: str) -> dict[str, Any]:
+    """What the loop hands its models for one sim observation. The robot's id travels with it: a model server
+    draws a request's noise from that robot's own stream, so robots side by side do not change each other's
+    chunks (services/serving/noise.py); step and episode name the request in the servers' logs."""
+    return {"cameras": obs.cameras, "state": obs.state, "instruction": instruction, "robot_id": obs.robot_id,
+            "step": obs.step, "episode": obs.episode}
 
 
 class ChunkSource(Protocol):

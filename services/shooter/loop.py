@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from services.shooter.interfaces import ChunkSource, Critic, Judge, SkillLibrary
+from services.shooter.interfaces import ChunkSource, Critic, Judge, SkillLibrary, model_observation
 from shared.errors import BusError
 from shared.messages import JudgeRequest, JudgeVerdict, Observation, SkillDescription, StepResult
 from shared.robot import Robot
@@ -181,7 +181,7 @@ class ShootingLoop:
     # --- helpers ---------------------------------------------------------------------------
 
     def _obs(self, obs: Observation) -> dict[str, Any]:
-        return {"cameras": obs.cameras, "state": obs.state, "instruction": self.instruction}
+        return model_observation(obs, self.instruction)
 
     def _ask(self, question: str, ro: _Rollout, stage: int | None = None, skill: str | None = None) -> JudgeVerdict:
         with ro.timed("judge"):

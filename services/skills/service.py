@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from services.serving.chunks import check_against, observation_dict, sample_chunks
+from services.serving.chunks import check_against, observation_dict, request_noise, sample_chunks
 from services.serving.server import ModelServerConfig, ModelService
 from shared.messages import ActionChunk, Command, PolicyRequest, Reply
 from shared.service import option
@@ -57,12 +57,12 @@ class SkillsService(ModelService):
         return {"skills": dict(model.skills), "checkpoint": checkpoint}
 
     def infer(self, skill: str, request: PolicyRequest) -> ActionChunk:
-        model, _ = self.slot.get()
+        model, current = self.slot.get()
         if skill not in model.skills:
             raise KeyError(f"skill {skill!r} is not in the library ({sorted(model.skills)})")
         obs = observation_dict(request.observation, model.skills[skill])
         check_against(model, obs)
-        chunk, checkpoint = self.submit((obs, request.noise))
+        chunk, checkpoint = self.submit((obs, request_noise(self, request, model, current)))
         return ActionChunk(actions=chunk, source=skill, checkpoint=checkpoint)
 
     def run_batch(self, items):

@@ -38,16 +38,18 @@ class ValueService(ModelService):
 
     def score(self, request: ValueRequest) -> ValueScore:
         obs = observation_dict(request.observation, request.instruction)
-        model, _ = self.slot.get()
+        model, current = self.slot.get()
         check_against(model, obs)
         expected = (model.spec.horizon, model.spec.action_dim)
         if request.actions.shape != expected:
             raise ValueError(f"actions: shape {request.actions.shape} != expected {expected}")
-        value, post_state, checkpoint = self.submit((obs, request.actions))
+        noise = self.noise(request.observation.robot_id, model, current)
+        value, post_state, checkpoint = self.submit((obs, request.actions, noise))
         return ValueScore(value=value, predicted_state=post_state, checkpoint=checkpoint)
 
     def run_batch(self, items):
         model, checkpoint = self.slot.get()
-        estimate = model.score_batch([obs for obs, _ in items], np.stack([chunk for _, chunk in items]))
+        estimate = model.score_batch([obs for obs, _, _ in items], np.stack([chunk for _, chunk, _ in items]),
+                                     np.stack([noise for _, _, noise in items]))
         return [(float(v), np.asarray(s, np.float32), checkpoint)
                 for v, s in zip(estimate.value, estimate.post_chunk_state, strict=True)]

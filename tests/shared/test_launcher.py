@@ -7,7 +7,7 @@ import subprocess
 import sys
 import time
 
-from shared.services import SERVICES
+from shared.services import MODEL_SERVERS, SERVICES, model_server_args
 
 
 def skillshot(*args, timeout=60):
@@ -34,6 +34,20 @@ def test_up_starts_a_sim_and_a_shooter_per_robot(run_id, port):
             assert re.search(rf"\n{name} +{robot} ", result.stdout), result.stdout
     refused = skillshot("up", "--check", "--run-id", run_id, "--robots", "0")
     assert refused.returncode == 2 and "--robots must be >= 1" in refused.stderr
+
+
+def test_several_robots_get_model_servers_with_one_fixed_size_batch_slot_per_robot():
+    from services.policy.service import PolicyConfig
+    from services.skills.service import SkillsConfig
+    from services.value.service import ValueConfig
+    from shared.service import parse_config
+
+    assert model_server_args(1) == {}
+    args = model_server_args(3)
+    assert set(args) == set(MODEL_SERVERS)
+    for name, config_cls in (("policy", PolicyConfig), ("skills", SkillsConfig), ("value", ValueConfig)):
+        config = parse_config(config_cls, args[name], name)
+        assert config.max_batch == 3 and config.fixed_batch
 
 
 def test_up_names_a_service_that_fails_to_start(run_id, port):

@@ -19,7 +19,6 @@ infrastructure failure the shooter must end the rollout for, not a model's judge
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -28,6 +27,7 @@ import numpy as np
 
 from services.judge.backends.base import JudgeBackend, JudgeRequestError, check_request
 from services.judge.designation import designated_skills
+from services.serving.noise import RobotStreams
 from shared.messages import JudgeRequest, JudgeVerdict
 
 StateOf = Callable[[str], dict[str, Any]]
@@ -61,13 +61,13 @@ class SimTruthJudge(JudgeBackend):
         self.state_of = state_of
         self.rates = rates or ErrorRates()
         self.seed = seed
-        self._rng = np.random.default_rng(seed)
-        self._rng_lock = threading.Lock()  # concurrent questions must still draw one seeded sequence
+        # Robots side by side ask in an order that is a race: each draws from its own stream.
+        self._streams = RobotStreams(seed)
 
-    def _draws(self) -> np.ndarray:
-        """Three uniform draws per question, whatever is asked, so the sequence depends only on order."""
-        with self._rng_lock:
-            return self._rng.random(3)
+    def _draws(self, robot_id: str) -> np.ndarray:
+        """Three uniform draws per question, whatever is asked, so a robot's draws depend only on the order
+        of its own questions."""
+        return self._streams.uniform(robot_id, 3)
 
     def _state(self, request: JudgeRequest) -> dict[str, Any]:
         try:
@@ -83,7 +83,7 @@ class SimTruthJudge(JudgeBackend):
     def ask(self, request: JudgeRequest) -> JudgeVerdict:
         check_request(request)
         state = self._state(request)
-        draws = self._draws()
+        draws = self._draws(request.robot_id)
         if request.question == "complete":
             truth = bool(state["success"])
             flipped = draws[0] < self.rates.complete_flip

@@ -46,6 +46,59 @@ def test_spec_mismatch_is_named(processes, run_id, port, bus, checkpoints):
     assert info["model_latency"] == {"requests": 0}  # refused before it reached the model
 
 
+def _robot_chunks(bus, robots, requests, side_by_side):
+    """Each robot's chunks for the same observations, asked one robot after another or all at once."""
+    clients = {robot: PolicyClient(bus, bus.keys.policy("stack3")) for robot in robots}
+    assert clients[robots[0]].wait_available(10)
+    chunks = {robot: [] for robot in robots}
+
+    def ask(robot):
+        for step in range(requests):
+            chunks[robot].append(clients[robot].sample({**observation(step), "robot_id": robot, "step": step}))
+
+    threads = [threading.Thread(target=ask, args=(robot,)) for robot in robots]
+    for t in threads:
+        t.start()
+        if not side_by_side:
+            t.join()
+    for t in threads:
+        t.join()
+    return chunks
+
+
+def test_a_robots_chunks_do_not_depend_on_the_robots_beside_it(processes, run_id, checkpoints):
+    """Noise from each robot's own stream, batches at a fixed size: two robots asking side by side get, to the
+    bit, the chunks each gets alone (a shared generator or a batch of another size would change them)."""
+    from shared.bus import Bus, BusConfig
+    from shared.ports import free_port
+
+    robots, runs = ("r0", "r1", "r2", "r3"), []
+    for side_by_side in (False, True):
+        port = free_port()
+        server = start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"],
+                       "--max-batch", "4", "--fixed-batch")
+        with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), run_id) as bus:
+            runs.append(_robot_chunks(bus, robots, 40, side_by_side))
+            info = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(Command(name="info"))
+        server.terminate()
+        server.wait(timeout=10)
+    alone, together = runs
+    assert info.data["mean_batch"] > 1, info.data  # the robots did share batches
+    for robot in robots:
+        np.testing.assert_array_equal(np.stack(alone[robot]), np.stack(together[robot]))
+    assert not np.array_equal(alone["r0"][0], alone["r1"][0])  # each robot its own noise
+
+
+def test_noise_of_the_wrong_shape_is_refused_by_name(processes, run_id, port, bus, checkpoints):
+    start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"])
+    client = PolicyClient(bus, bus.keys.policy("stack3"))
+    assert client.wait_available(10)
+    with pytest.raises(RemoteError, match="noise") as err:
+        client.sample(observation(0), np.zeros((8, 7), np.float32))
+    assert err.value.field == "noise"
+    assert client.sample(observation(0)).shape == (HORIZON, 7)
+
+
 def test_hot_reload_under_concurrent_requests_drops_nothing(processes, run_id, port, bus, checkpoints):
     start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"], "--max-batch", "4")
     clients = [PolicyClient(bus, bus.keys.policy("stack3"), timeout=20) for _ in range(4)]
