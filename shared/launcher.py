@@ -67,6 +67,19 @@ def _pump_logs(child: Launched, width: int, log_dir: Path | None) -> None:
             sink.close()
 
 
+def merged_args(defaults: tuple[str, ...] | list[str], extra: list[str]) -> list[str]:
+    """The default stack's flags, less those ``extra`` sets again, then ``extra``: a service's command line (and
+    its log) shows one ``--task drawer``, not ``--task stack3 --task drawer``."""
+    given = {arg for arg in extra if arg.startswith("--")}
+    merged, i = [], 0
+    while i < len(defaults):
+        takes_value = i + 1 < len(defaults) and not defaults[i + 1].startswith("--")
+        if defaults[i] not in given:
+            merged += defaults[i:i + 1 + takes_value]
+        i += 1 + takes_value
+    return merged + list(extra)
+
+
 def _command(name: str, run_id: str, router: str, host: str, extra: list[str], instance: str | None = None) -> list[str]:
     entry = SERVICES[name]
     cmd = [sys.executable, "-m", entry.module, "--run-id", run_id, "--instance", instance or entry.instance]
@@ -74,7 +87,7 @@ def _command(name: str, run_id: str, router: str, host: str, extra: list[str], i
         cmd += ["--listen", router]
     else:
         cmd += ["--connect", router, "--listen", f"tcp/{host}:0"]
-    return cmd + list(entry.args) + extra
+    return cmd + merged_args(entry.args, extra)
 
 
 class Stack:

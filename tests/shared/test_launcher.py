@@ -50,6 +50,16 @@ def test_several_robots_get_model_servers_with_one_fixed_size_batch_slot_per_rob
         assert config.max_batch == 3 and config.fixed_batch
 
 
+def test_a_flag_the_caller_sets_replaces_the_default_stacks():
+    from shared.launcher import merged_args
+
+    assert merged_args(("--task", "stack3"), ["--task", "drawer", "--max-batch", "2"]) == \
+        ["--task", "drawer", "--max-batch", "2"]
+    assert merged_args(("--task", "stack3", "--audit"), ["--no-audit"]) == ["--task", "stack3", "--audit", "--no-audit"]
+    assert merged_args(("--audit", "--task", "stack3"), ["--audit"]) == ["--task", "stack3", "--audit"]
+    assert merged_args(("--task", "stack3"), []) == ["--task", "stack3"]
+
+
 def test_up_names_a_service_that_fails_to_start(run_id, port):
     # The router's port is taken: it exits, and `up` must say so and exit non-zero.
     with socket.socket() as squatter:
