@@ -141,15 +141,20 @@ class Observation(Message):
     ``cameras`` maps a camera name to an HxWx3 uint8 RGB image; ``state`` maps a vector
     name (``proprio``, ``objects``) to a 1-D float32 vector. ``step`` is the control tick
     since the episode began and ``time`` the robot clock in seconds (never wall-clock).
+    ``seed`` is the seed the episode was reset with, where there is one (a sim): a model server
+    draws the episode's sampling noise from a stream of that seed (services/serving/noise.py).
+    Version 2 added ``seed``.
     """
 
     TYPE: ClassVar[str] = "observation"
+    VERSION: ClassVar[int] = 2
     robot_id: str = spec_field(Str(nonempty=True))
     step: int = spec_field(Int(min=0))
     time: float = spec_field(Float())
     cameras: dict = spec_field(MapOf(Array("uint8", (None, None, 3))), default_factory=dict)
     state: dict = spec_field(MapOf(Array("float32", (None,))), default_factory=dict)
     episode: int = spec_field(Int(min=-1), default=-1)  # episode index on this robot; -1 = none
+    seed: int = spec_field(Int(min=-1), default=-1)  # the episode's reset seed; -1 = none (a real robot)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -35,6 +35,7 @@ def to_observation(obs: dict[str, Any] | Observation) -> Observation:
         return obs
     return Observation(robot_id=obs.get("robot_id", "client"), step=int(obs.get("step", 0)),
                        time=float(obs.get("time", 0.0)), episode=int(obs.get("episode", -1)),
+                       seed=int(obs.get("seed", -1)),
                        cameras=dict(obs.get("cameras") or {}), state=dict(obs["state"]))
 
 

@@ -4,7 +4,7 @@ A :class:`ModelService` loads its checkpoint at start (or waits for one to be an
 follows the model's latched checkpoint key and reloads in the background when a new one is
 announced. A batch takes the model that is current when it starts, so a reload never fails
 or drops a request in flight, and every reply names the checkpoint that produced it. A request
-that brings no initial noise gets the next draw of its robot's own stream (:meth:`ModelService.noise`).
+that brings no initial noise gets the next draw of its episode's own stream (:meth:`ModelService.noise`).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from services.serving.batcher import Batcher
-from services.serving.noise import RobotStreams
-from shared.messages import CheckpointAnnouncement
+from services.serving.noise import EpisodeRef, EpisodeStreams
+from shared.messages import CheckpointAnnouncement, Observation
 from shared.service import Service, ServiceConfig, option
 
 log = logging.getLogger("skillshot.serving")
@@ -138,7 +138,7 @@ class ModelService(Service):
             threading.Thread(target=_import_learning, name=f"{self.kind}-import", daemon=True).start()
         self.batcher = Batcher(self.run_batch, self.config.max_batch, name=f"{self.kind}-batcher",
                                pad=self.config.fixed_batch)
-        self._noise: dict[str, RobotStreams] = {}  # per checkpoint: a reload starts the streams afresh
+        self._noise: tuple[str, EpisodeStreams] | None = None  # the streams of the checkpoint last asked
         self._noise_lock = threading.Lock()
         self.model_latency = RecentLatencies()
         # handlers wait for their batch: they must not sit on Zenoh's receive thread
@@ -161,14 +161,15 @@ class ModelService(Service):
         except Exception:  # a bad checkpoint must not take the server down: keep serving the old one
             log.exception("reload from %s failed; still serving %s", path, self.slot.checkpoint_id)
 
-    def noise(self, robot_id: str, model: Any, checkpoint: str) -> np.ndarray:
-        """Initial noise for a request of ``robot_id`` that brings none: the next draw of that robot's stream
-        for ``checkpoint`` (services/serving/noise.py), shaped as ``model`` takes it."""
+    def noise(self, observation: Observation, model: Any, checkpoint: str) -> np.ndarray:
+        """Initial noise for a request about ``observation`` that brings none: the next draw of its episode's
+        stream (services/serving/noise.py) for ``checkpoint``, shaped as ``model`` takes it. A reload starts
+        the streams afresh, seeded by the new model's ``noise_seed``."""
         with self._noise_lock:
-            streams = self._noise.get(checkpoint)
-            if streams is None:
-                streams = self._noise[checkpoint] = RobotStreams(model.config.noise_seed)
-        return streams.normal(robot_id, model.noise_shape)
+            if self._noise is None or self._noise[0] != checkpoint:
+                self._noise = (checkpoint, EpisodeStreams(model.config.noise_seed))
+            streams = self._noise[1]
+        return streams.normal(EpisodeRef.of(observation), model.noise_shape)
 
     def submit(self, item: Any) -> Any:
         started = time.perf_counter()

@@ -15,11 +15,11 @@ from shared.messages import JudgeRequest, JudgeVerdict, Observation
 
 
 def model_observation(obs: Observation, instruction: str) -> dict[str, Any]:
-    """What the loop hands its models for one sim observation. The robot's id travels with it: a model server
-    draws a request's noise from that robot's own stream, so robots side by side do not change each other's
-    chunks (services/serving/noise.py); step and episode name the request in the servers' logs."""
+    """What the loop hands its models for one sim observation. The robot, its episode and the episode's seed
+    travel with it: a model server draws a request's noise from a stream of that episode
+    (services/serving/noise.py), so neither the robots beside it nor the episodes before it change its chunks."""
     return {"cameras": obs.cameras, "state": obs.state, "instruction": instruction, "robot_id": obs.robot_id,
-            "step": obs.step, "episode": obs.episode}
+            "step": obs.step, "episode": obs.episode, "seed": obs.seed}
 
 
 class ChunkSource(Protocol):

@@ -28,7 +28,8 @@ class SimRobot(Robot):
     """One robot: an Env plus its episode counter and the sinks that publish what happens.
 
     Episode ids count up from ``first_episode``. A sim service starts them at its start time in
-    milliseconds, so a restarted sim never reuses an id the recorder has already closed.
+    milliseconds, so a restarted sim never reuses an id the recorder has already closed. Every
+    observation also carries the seed its episode was reset with (-1 before the first reset).
     """
 
     def __init__(self, robot_id: str, env: Env, seed: int = 0,
@@ -38,6 +39,7 @@ class SimRobot(Robot):
         self.env = env
         self.next_seed = seed
         self.episode = first_episode - 1
+        self.episode_seed = -1
         self.on_frame = on_frame
         self.on_observation = on_observation
         self.lock = threading.RLock()
@@ -47,7 +49,8 @@ class SimRobot(Robot):
 
     def _observation(self, obs: dict[str, Any]) -> Observation:
         return Observation(robot_id=self.robot_id, step=self.env.step_count, time=float(self.env.physics.data.time),
-                           cameras=obs["cameras"], state=obs["state"], episode=self.episode)
+                           cameras=obs["cameras"], state=obs["state"], episode=self.episode,
+                           seed=self.episode_seed)
 
     def _result(self, obs: dict[str, Any], applied: int, done: bool) -> StepResult:
         message = self._observation(obs)
@@ -69,6 +72,7 @@ class SimRobot(Robot):
             obs, _ = self.env.reset(seed=seed)
             self.next_seed = seed + 1
             self.episode += 1
+            self.episode_seed = seed
             self._last_obs = obs
             return self._result(obs, 0, False)
 
@@ -100,12 +104,14 @@ class SimRobot(Robot):
 
     def state(self) -> dict[str, Any]:
         with self.lock:
-            return {**self.env.privileged_state(), "robot_id": self.robot_id, "episode": self.episode}
+            return {**self.env.privileged_state(), "robot_id": self.robot_id, "episode": self.episode,
+                    "seed": self.episode_seed}
 
     def snapshot(self) -> Snapshot:
         with self.lock:
             return Snapshot(robot_id=self.robot_id,
-                            data={"env": self.env.snapshot(), "episode": self.episode, "next_seed": self.next_seed})
+                            data={"env": self.env.snapshot(), "episode": self.episode, "next_seed": self.next_seed,
+                                  "seed": self.episode_seed})
 
     def restore(self, snapshot: Snapshot) -> StepResult:
         data = snapshot.data
@@ -118,6 +124,7 @@ class SimRobot(Robot):
             except (KeyError, ValueError, TypeError) as exc:
                 raise WireError(f"snapshot does not fit this sim: {exc}", "data.env") from None
             self.episode, self.next_seed = int(data["episode"]), int(data["next_seed"])
+            self.episode_seed = int(data.get("seed", -1))  # a snapshot from before seeds were kept: none
             obs = self.env.observation()
             self._last_obs = obs
             return self._result(obs, 0, False)

@@ -43,7 +43,7 @@ class ValueService(ModelService):
         expected = (model.spec.horizon, model.spec.action_dim)
         if request.actions.shape != expected:
             raise ValueError(f"actions: shape {request.actions.shape} != expected {expected}")
-        noise = self.noise(request.observation.robot_id, model, current)
+        noise = self.noise(request.observation, model, current)
         value, post_state, checkpoint = self.submit((obs, request.actions, noise))
         return ValueScore(value=value, predicted_state=post_state, checkpoint=checkpoint)
 

@@ -38,7 +38,7 @@ GOLDEN = Path(__file__).parent / "golden"
 
 
 def _obs():
-    return Observation(robot_id="r0", step=7, time=0.7, episode=2,
+    return Observation(robot_id="r0", step=7, time=0.7, episode=2, seed=11,
                        cameras={"front": np.arange(2 * 2 * 3, dtype=np.uint8).reshape(2, 2, 3)},
                        state={"proprio": np.linspace(0, 1, 9, dtype=np.float32)})
 

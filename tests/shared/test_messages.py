@@ -72,7 +72,7 @@ def test_nan_refused_on_decode_even_if_sender_skipped_validation():
     (lambda w: w["observation"].update(step=-1), "observation.step", "minimum"),
     (lambda w: w.update(extra=1), "extra", "unknown field"),
     (lambda w: w.update(v=99), "v", "unknown schema version"),
-    (lambda w: w["observation"].update(v=2), "observation.v", "unknown schema version"),
+    (lambda w: w["observation"].update(v=1), "observation.v", "unknown schema version"),  # an old peer
     (lambda w: w.update(instruction=5), "instruction", "expected a string"),
     (lambda w: w.update(noise=np.zeros(7, np.float32)), "noise", "shape"),
 ])

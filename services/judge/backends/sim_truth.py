@@ -27,7 +27,7 @@ import numpy as np
 
 from services.judge.backends.base import JudgeBackend, JudgeRequestError, check_request
 from services.judge.designation import designated_skills
-from services.serving.noise import RobotStreams
+from services.serving.noise import EpisodeRef, EpisodeStreams
 from shared.messages import JudgeRequest, JudgeVerdict
 
 StateOf = Callable[[str], dict[str, Any]]
@@ -61,13 +61,14 @@ class SimTruthJudge(JudgeBackend):
         self.state_of = state_of
         self.rates = rates or ErrorRates()
         self.seed = seed
-        # Robots side by side ask in an order that is a race: each draws from its own stream.
-        self._streams = RobotStreams(seed)
+        # Robots side by side ask in an order that is a race: each episode draws from its own stream.
+        self._streams = EpisodeStreams(seed)
 
-    def _draws(self, robot_id: str) -> np.ndarray:
-        """Three uniform draws per question, whatever is asked, so a robot's draws depend only on the order
-        of its own questions."""
-        return self._streams.uniform(robot_id, 3)
+    def _draws(self, request: JudgeRequest, state: dict[str, Any]) -> np.ndarray:
+        """Three uniform draws per question, whatever is asked, so an episode's draws depend only on its seed
+        and the order of its own questions."""
+        ref = EpisodeRef(request.robot_id, int(state.get("episode", -1)), int(state.get("seed", -1)))
+        return self._streams.uniform(ref, 3)
 
     def _state(self, request: JudgeRequest) -> dict[str, Any]:
         try:
@@ -83,7 +84,7 @@ class SimTruthJudge(JudgeBackend):
     def ask(self, request: JudgeRequest) -> JudgeVerdict:
         check_request(request)
         state = self._state(request)
-        draws = self._draws(request.robot_id)
+        draws = self._draws(request, state)
         if request.question == "complete":
             truth = bool(state["success"])
             flipped = draws[0] < self.rates.complete_flip

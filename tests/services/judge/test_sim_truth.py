@@ -140,6 +140,23 @@ def test_emulated_errors_are_seeded():
     assert all(v.answer for v in answers(ErrorRates(), "verify", stage=0, skill="pick"))
 
 
+def test_a_seeded_episodes_emulated_errors_depend_on_its_seed_alone():
+    def verdicts(judge: SimTruthJudge, robot_id: str) -> list[bool]:
+        request = stack3_request("verify", robot_id=robot_id, cameras={}, stage=0, skill="pick")
+        return [judge.ask(request).answer for _ in range(40)]
+
+    def judge_of(state: dict) -> SimTruthJudge:
+        return SimTruthJudge(lambda robot_id: state, ErrorRates(verify_flip=0.5), seed=0)
+
+    fresh = verdicts(judge_of({**TRUTH, "seed": 42, "episode": 0}), "r0")
+    state = {**TRUTH, "seed": 41, "episode": 3}
+    used = judge_of(state)
+    other_seed = verdicts(used, "r1")  # an earlier episode, of another seed, on another robot
+    state.update(seed=42, episode=4)
+    assert verdicts(used, "r1") == fresh
+    assert other_seed != fresh
+
+
 def test_error_rates_are_validated():
     with pytest.raises(ValueError, match="verify_flip"):
         ErrorRates(verify_flip=1.5)

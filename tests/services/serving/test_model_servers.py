@@ -67,7 +67,7 @@ def _robot_chunks(bus, robots, requests, side_by_side):
 
 
 def test_a_robots_chunks_do_not_depend_on_the_robots_beside_it(processes, run_id, checkpoints):
-    """Noise from each robot's own stream, batches at a fixed size: two robots asking side by side get, to the
+    """Noise from each robot's own episode stream, batches at a fixed size: robots asking side by side get, to the
     bit, the chunks each gets alone (a shared generator or a batch of another size would change them)."""
     from shared.bus import Bus, BusConfig
     from shared.ports import free_port
@@ -87,6 +87,24 @@ def test_a_robots_chunks_do_not_depend_on_the_robots_beside_it(processes, run_id
     for robot in robots:
         np.testing.assert_array_equal(np.stack(alone[robot]), np.stack(together[robot]))
     assert not np.array_equal(alone["r0"][0], alone["r1"][0])  # each robot its own noise
+
+
+def test_a_seeded_episodes_chunks_depend_on_its_seed_not_its_robot_or_history(processes, run_id, port, bus,
+                                                                              checkpoints):
+    """A sim's observations carry their episode's seed: the server draws that episode's noise from a stream of
+    the seed, so a resumed run or another robot plays the episode as an uninterrupted run did."""
+    start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"])
+    client = PolicyClient(bus, bus.keys.policy("stack3"))
+    assert client.wait_available(10)
+
+    def episode(robot, index, seed):
+        return np.stack([client.sample({**observation(step), "robot_id": robot, "episode": index, "seed": seed,
+                                        "step": step}) for step in range(3)])
+
+    first = episode("r0", 0, 42)
+    other = episode("r1", 1, 5)  # another seed first, on the robot that plays seed 42 next
+    np.testing.assert_array_equal(episode("r1", 2, 42), first)
+    assert not np.array_equal(other, first)
 
 
 def test_noise_of_the_wrong_shape_is_refused_by_name(processes, run_id, port, bus, checkpoints):

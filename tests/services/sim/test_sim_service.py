@@ -39,6 +39,7 @@ def test_lockstep_rollout_matches_the_in_process_env(robot):
         local_obs, *_ = local.step(a)
     first = robot.reset(seed=5)
     assert first.observation.step == 0 and first.observation.cameras == {}
+    assert first.observation.seed == 5 and robot.state()["seed"] == 5  # model servers seed its noise by it
     last = None
     for start in range(0, len(actions), 8):
         last = robot.step(actions[start:start + 8], source="expert")
@@ -82,10 +83,13 @@ def test_snapshot_restore_replays_identically(robot):
     robot.step(actions[:16])
     snap = robot.snapshot()
     first = robot.step(actions[16:])
+    robot.reset(seed=9)
     robot.restore(snap)
     again = robot.step(actions[16:])
     np.testing.assert_array_equal(first.observation.state["objects"], again.observation.state["objects"])
     assert first.observation.step == again.observation.step == 40
+    assert (first.observation.episode, first.observation.seed) == (again.observation.episode, again.observation.seed)
+    assert again.observation.seed == 2
 
 
 def test_frames_published_for_every_executed_action(robot, bus):
