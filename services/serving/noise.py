@@ -77,3 +77,19 @@ class EpisodeStreams:
         """The next ``count`` uniform draws in [0, 1) of ``ref``'s stream."""
         with self._lock:
             return self._stream(ref).random(count)
+
+
+class EpisodeNoise:
+    """A local chunk source (a loaded policy or skill) that draws the noise of a request bringing none as a model
+    server does, from the request's episode stream: an in-process evaluation then plays the episodes a one-robot
+    stack plays (``obs`` as :func:`services.shooter.interfaces.model_observation` makes it)."""
+
+    def __init__(self, model: Any):
+        self.model = model
+        self.streams = EpisodeStreams(model.config.noise_seed)
+
+    def sample(self, obs: dict[str, Any], noise: np.ndarray | None = None) -> np.ndarray:
+        if noise is None:
+            ref = EpisodeRef(obs.get("robot_id", "local"), obs.get("episode", -1), obs.get("seed", -1))
+            noise = self.streams.normal(ref, self.model.noise_shape)
+        return self.model.sample(obs, noise)

@@ -76,17 +76,19 @@ def _eval_local(args: argparse.Namespace, seeds: list[int]) -> tuple[Evaluation,
     import torch
 
     from services.learning import load_checkpoint
+    from services.serving.noise import EpisodeNoise
     from services.sim.robot import SimRobot
     from sim.env import Env
 
     torch.set_num_threads(args.torch_threads)
     policy = load_checkpoint(args.checkpoint, kind="policy")
+    source = EpisodeNoise(policy)  # the noise a one-robot stack's policy server would draw
     env = Env(args.task, cameras=tuple(c for c in args.cameras.split(",") if c))
     robot = SimRobot("eval", env)
     outcomes = []
     try:
         for seed in (bar := tqdm(seeds, desc=f"eval {args.task}", unit="ep")):
-            outcomes.append(run_episode(robot, policy, env.task.instruction, seed, args.n_exec))
+            outcomes.append(run_episode(robot, source, env.task.instruction, seed, args.n_exec))
             bar.set_postfix(success=f"{sum(o.success for o in outcomes)}/{len(outcomes)}")
     finally:
         env.close()

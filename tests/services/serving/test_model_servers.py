@@ -9,6 +9,7 @@ from serving_helpers import HORIZON, SKILLS, observation
 
 from services.learning import SkillLibrary, load_checkpoint
 from services.serving.clients import PolicyClient, SkillLibraryClient, ValueClient
+from services.serving.noise import EpisodeNoise
 from shared.errors import RemoteError
 from shared.messages import CheckpointAnnouncement, Command, Reply
 
@@ -28,7 +29,8 @@ def test_policy_server_matches_the_local_model_and_names_its_checkpoint(processe
     np.testing.assert_allclose(remote_chunk, local.sample(obs, noise), atol=1e-5)
     assert client.last_checkpoint == local.checkpoint_id
     assert remote_chunk.shape == (HORIZON, 7)
-    client.sample(obs)
+    episode = {**obs, "robot_id": "r0", "episode": 3, "seed": 17}  # no noise: the episode's stream, as local
+    np.testing.assert_allclose(client.sample(episode), EpisodeNoise(local).sample(episode), atol=1e-5)
     info = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(Command(name="info")).data
     served = info["model_latency"]  # the two requests' time in the model, apart from the bus's
     assert served["requests"] == 2 and 0 < served["p50_ms"] <= served["p99_ms"]
