@@ -23,12 +23,11 @@ from tqdm import tqdm
 
 from services.improve import initial
 from services.improve.config import SETTINGS_BEFORE_THEY_EXISTED, ImproveConfig
-from services.improve.robots import merge_collected, merge_evaluations, on_robots
+from services.improve.robots import merge_collected, merge_evaluations, missing_robot_services, on_robots
 from services.trainer.data import DataPart
 from services.trainer.jobs import TrainJob
 from shared.bus import Bus
 from shared.messages import CheckpointAnnouncement, Command, EpisodeEvent, Reply
-from shared.services import ROBOT_SERVICES
 
 LONG_S = 6 * 3600.0  # a phase request may run long; the services' own timeouts bound every step inside it
 
@@ -181,11 +180,9 @@ class Experiment:
 
     # --- phases ----------------------------------------------------------------------------
 
-    def check_robots(self, timeout: float = 2.0) -> None:
-        """Raise :class:`StackIncomplete` naming every robot service of the run that is not live."""
-        live = set(self.bus.alive(timeout))
-        missing = [f"{role}/{robot}" for robot in self.robots for role in ROBOT_SERVICES
-                   if (role, robot) not in live]
+    def check_robots(self, timeout: float = 5.0) -> None:
+        """Raise :class:`StackIncomplete` naming every robot service of the run not live within ``timeout`` s."""
+        missing = missing_robot_services(self.bus.alive, self.robots, timeout)
         if missing:
             raise StackIncomplete(f"the stack has no live {', '.join(missing)}: a run with robots {len(self.robots)} "
                                   f"needs a sim and a shooter for each of {', '.join(self.robots)}")

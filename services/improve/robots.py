@@ -15,6 +15,9 @@ from typing import Any, NamedTuple
 
 from services.shooter.evaluate import EpisodeOutcome, summarize
 from shared.messages import Command, Reply
+from shared.services import ROBOT_SERVICES
+
+ROBOTS_POLL_S = 0.2  # how often a run asks again which of its robot services are live
 
 
 def deal(seeds: Sequence[int], robots: Sequence[str]) -> dict[str, list[int]]:
@@ -24,6 +27,19 @@ def deal(seeds: Sequence[int], robots: Sequence[str]) -> dict[str, list[int]]:
         raise ValueError("no robots to deal seeds to")
     shares = {robot: list(seeds[i::len(robots)]) for i, robot in enumerate(robots)}
     return {robot: share for robot, share in shares.items() if share}
+
+
+def missing_robot_services(alive: Callable[[float], Sequence[tuple[str, str]]], robots: Sequence[str],
+                           timeout: float) -> list[str]:
+    """``role/robot`` for each sim and shooter of ``robots`` not live by ``timeout`` s, asking ``alive(timeout)``
+    again until then: one liveliness query just after a stack came up may miss a service its launcher saw live."""
+    deadline = time.monotonic() + timeout
+    while True:
+        live = set(alive(min(1.0, max(0.1, deadline - time.monotonic()))))
+        missing = [f"{role}/{robot}" for robot in robots for role in ROBOT_SERVICES if (role, robot) not in live]
+        if not missing or time.monotonic() >= deadline:
+            return missing
+        time.sleep(ROBOTS_POLL_S)
 
 
 class RobotReply(NamedTuple):

@@ -120,6 +120,17 @@ def test_robots_that_evaluated_different_checkpoints_are_refused():
         merge_evaluations([1, 2], replies)
 
 
+def test_a_robot_service_a_first_liveliness_query_missed_is_asked_for_again():
+    from services.improve.robots import missing_robot_services
+
+    answers = iter([[("sim", "r0")], [("sim", "r0"), ("shooter", "r0")]])  # the first query misses the shooter
+    assert missing_robot_services(lambda _timeout: next(answers), ["r0"], timeout=5.0) == []
+    started = time.monotonic()
+    assert missing_robot_services(lambda _timeout: [("sim", "r0")], ["r0", "r1"], timeout=0.5) == \
+        ["shooter/r0", "sim/r1", "shooter/r1"]
+    assert time.monotonic() - started < 3.0  # bounded: a missing service is reported, never waited for forever
+
+
 def test_a_run_names_the_robot_services_its_stack_lacks(processes, run_id, port, bus, tmp_path):
     from services.improve.config import ImproveConfig
     from services.improve.pipeline import Experiment, StackIncomplete
