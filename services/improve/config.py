@@ -29,7 +29,7 @@ from shared.service import option
 # training seeds' initial models (docs/results/README.md, "Stack-3: Drawer's loop"): plateau 0.31 and mean of
 # the last three evaluations 0.25 on average, against 0.26 / 0.21 for 20 and the paper's rule from the same
 # models; +23 to +27 points in two of six. On one robot a run took 20.0-22.6 min here, past the issue's 20; on
-# two robots side by side 15.5-16.1 min, so Stack-3 collects on two.
+# two robots side by side 13.6-16.1 min, so Stack-3 collects on two.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000, "rollouts": 80, "verify_every": 4,
                "robots": 2},
