@@ -355,15 +355,23 @@ kill_service() {
     pid=$(podman inspect "$c" --format '{{.State.Pid}}')
     restarts=$(podman inspect "$c" --format '{{.RestartCount}}')
     watch=$(mktemp)
-    probe status --run-id "$RUN_ID" --connect tcp/router:7447 --timeout 10 --require "$member" \
-        --until-missing 30 >"$watch" 2>&1 &
-    watcher=$!
-    deadline=$((SECONDS + 60))
-    until grep -q '^watching' "$watch"; do
-        if ! kill -0 "$watcher" 2>/dev/null || [ $SECONDS -ge $deadline ]; then
-            echo "the liveliness watcher did not start:"; cat "$watch"; return 1
-        fi
-        sleep 0.2
+    local attempt
+    # A probe's first connect to the router failed once in CI ("Unable to connect to any of
+    # [tcp/router:7447]") while every service stayed connected: a watcher that exits before it watches is started
+    # again, three times at most.
+    for attempt in 1 2 3; do
+        probe status --run-id "$RUN_ID" --connect tcp/router:7447 --timeout 10 --require "$member" \
+            --until-missing 30 >"$watch" 2>&1 &
+        watcher=$!
+        deadline=$((SECONDS + 60))
+        until grep -q '^watching' "$watch" || ! kill -0 "$watcher" 2>/dev/null || [ $SECONDS -ge $deadline ]; do
+            sleep 0.2
+        done
+        grep -q '^watching' "$watch" && break
+        echo "the liveliness watcher did not start (attempt $attempt):"; cat "$watch"
+        kill "$watcher" 2>/dev/null
+        [ "$attempt" -lt 3 ] || return 1
+        sleep 1
     done
     log "kill -9 of $service's process (container $c, host pid $pid)"
     t0=$SECONDS
