@@ -1,6 +1,6 @@
 """``skillshot improve``: bring up the stack, make the initial data and models, run K rounds, report.
 
-    skillshot improve --task stack3            # the default experiment (~16 min on 2 cores, two robots)
+    skillshot improve --task stack3            # the default experiment (~14-16 min on 2 cores, two robots)
     skillshot improve --task drawer --quick    # a short one (~3 min)
     skillshot improve --task stack3 --connect tcp/<router>:7447 --run-id R   # on a running stack, its robots
 

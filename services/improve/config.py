@@ -126,9 +126,9 @@ class ImproveConfig:
     port: int = option(0, "router port of the stack this run starts (0: pick a free one)")
     # Stack-3 on this 2-core machine, 80 rollouts per round: collection 88 s against 137 s a round and an
     # evaluation 19 s against 35 s of wall time (one robot; the model servers batch both robots' requests).
-    # A run repeats to the bit with any number of robots (each robot's noise from its own stream, batches at a
-    # fixed size: services/serving/noise.py), but each number gives other episodes: a robot's noise follows the
-    # seeds dealt to it.
+    # A run repeats to the bit with any number of robots (each episode's noise from a stream of its seed,
+    # batches at a fixed size: services/serving/noise.py); one robot and two differ only by a batch of one
+    # rounding differently from a padded batch of two.
     robots: int = option(0, "robots (sim + shooter pairs) that collect and evaluate side by side, each round's "
                             "seeds dealt between them (0: the task's default, 2 on Stack-3, 1 elsewhere; with "
                             "--connect, every robot of the running stack)")

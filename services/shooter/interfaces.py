@@ -2,7 +2,8 @@
 
 Observations are the dicts the learning models take:
 ``{"cameras": {name: uint8[H, W, 3]}, "state": {"proprio": f32[P], "objects": f32[O]},
-"instruction": str}``, plus ``robot_id`` / ``step`` / ``episode`` for the servers (:func:`model_observation`).
+"instruction": str}``, plus ``robot_id`` / ``step`` / ``episode`` / ``seed`` for the servers
+(:func:`model_observation`).
 """
 
 from __future__ import annotations
