@@ -4,7 +4,7 @@
 
 ``RUN_DIR`` is the output of a ``skillshot improve`` run (its ``state.json`` names the checkpoints).
 The shooting loop runs in this process (sim-truth judge, the run's policy, skill library and frozen value
-model, the shooter's parameters). At every skill trial the sim is snapshotted and the stage's scripted
+model, the run's shooter parameters). At every skill trial the sim is snapshotted and the stage's scripted
 expert is given the same state and the same M actions; then the snapshot is restored and the trial goes
 on as it would. Per skill, the table shows how often the learned skill repaired its stage (the judge
 accepted), how often its stage held at any moment of the trial (a repair undone before the judge looked
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     from bench.improve import local_loop
-    from services.improve.config import SEED_BASE
+    from services.improve.config import SEED_BASE, ImproveConfig
     from services.shooter.loop import ShootingParams
     from sim.env import Env
 
@@ -57,10 +57,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policy", help="policy checkpoint (default: the run's initial policy)")
     parser.add_argument("--skills", help="skill-library checkpoint (default: the run's)")
     args = parser.parse_args(argv)
-    phases = json.loads((args.run_dir / "state.json").read_text())["phases"]
+    state = json.loads((args.run_dir / "state.json").read_text())
+    phases = state["phases"]
     task = _task_from_data(phases["demos"]["path"])
     env = Env(task, cameras=())
-    params = ShootingParams(consecutive_ok=env.task.shooter_consecutive_ok, audit=True)
+    # the run's own loop (its verify_every and policy_exec); a run directory without its config: the paper's
+    params = (ImproveConfig.from_recorded(state["config"]).shooting() if "config" in state
+              else ShootingParams(consecutive_ok=env.task.shooter_consecutive_ok, audit=True))
     trials: dict[str, list[tuple[bool, bool, bool, int]]] = defaultdict(list)
     pending: dict[str, object] = {"stage": None}
     step_env = env.step

@@ -55,7 +55,8 @@ COMPLETE_CHECK_EVERY = 2
 # A run recorded before a setting existed ran with this value of it (what the code did then).
 SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
                                                    "policy_masked_proprio": [], "verify_every": 0,
-                                                   "policy_exec": 8, "robots": 1}
+                                                   "policy_exec": 8, "robots": 1,
+                                                   "skill_object_inputs": False}
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -103,6 +104,10 @@ class ImproveConfig:
     # One model per skill (services/learning/skillset.py): Stack-3, 40 perturbed starts each, same demos, 4 x
     # 1,500 steps against one model of 3,000: pick_blue 0.50 -> 0.72 (services/learning/README.md).
     per_skill: bool = option(True, "one model per skill (false: one model conditioned on every skill's description)")
+    # Stack-3, 3 seeds x 4 rounds (docs/results): skill repair success 0.29-0.43 -> 0.39-0.52 and twice the repair
+    # frames retained per round, but unaided success no higher (mean of the last three 0.25 -> 0.24): off.
+    skill_object_inputs: bool = option(False, "each skill reads the state of its stage's objects only (the task's "
+                                              "skill_objects; needs per_skill; false: the whole scene)")
     skill_steps: int = option(1500, "training steps of each skill model (of the one model without per_skill)")
     # Stack-3: repairs accepted in 0.27 of skill trials with the width seen, 0.41-0.44 without
     # (services.trainer.jobs.SKILL_MASKED_PROPRIO).
@@ -145,6 +150,8 @@ class ImproveConfig:
                      "value_steps", "finetune_steps", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.skill_object_inputs and not self.per_skill:
+            raise ValueError("skill_object_inputs needs per_skill: one model for every skill reads one set of inputs")
         if self.verify_every < -1:
             raise ValueError(f"verify_every must be >= 0, or -1 for the task's default, got {self.verify_every}")
         if self.skill_hold_steps < 0:
@@ -184,6 +191,13 @@ class ImproveConfig:
         """TrainConfig fields of one of the run's training jobs (``extra`` overrides or adds fields)."""
         return {"steps": steps, "batch_size": self.batch_size, "seed": self.seed, "num_threads": self.threads,
                 "progress": False, **extra}
+
+    def skill_inputs(self, library: dict[str, str]) -> dict[str, tuple[str, ...]]:
+        """The skills job's ``skill_inputs``: each skill of ``library`` the task names in its ``skill_objects``."""
+        from sim.registry import TASKS
+
+        objects = TASKS[self.task].skill_objects if self.skill_object_inputs else {}
+        return {name: objects[name] for name in library if name in objects}
 
     def update_training(self, **extra: Any) -> dict[str, Any]:
         """TrainConfig fields of a round's update: the fine-tune of the previous checkpoint."""

@@ -205,6 +205,7 @@ class Experiment:
         skills = self._timed("skills", lambda: self._train(TrainJob(
             kind="skill", data=(DataPart(str(self._path("skills"))),), out=str(self.root / "checkpoints"),
             model={**model, "masked_proprio": cfg.skill_masked_proprio}, skills=library, per_skill=cfg.per_skill,
+            skill_inputs=cfg.skill_inputs(library),
             train=cfg.training(cfg.skill_steps))))
         labelled = self._path("labelled")
         n_train = max(1, (2 * cfg.labelled_rollouts) // 3)

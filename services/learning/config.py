@@ -94,6 +94,10 @@ class ModelConfig(JsonConfig):
     # (services.trainer.jobs.SKILL_MASKED_PROPRIO): a skill that sees half-closed fingers keeps closing them,
     # wherever the cube is; the finger-contact flags still tell it whether it holds something.
     masked_proprio: tuple[int, ...] = ()
+    # Indices of object-state inputs the encoder reads as zero (in normalised units: the data's mean), e.g.
+    # every cube but its own for a one-object skill (object_inputs derives them from feature names). Give
+    # relative_positions only for the objects kept: those features come from the raw values. Empty disables.
+    masked_objects: tuple[int, ...] = ()
     # Add sin / cos of the gripper yaw and of twice it (the two-jaw gripper looks the same every half turn) to
     # the state input: the rotation vector's z wraps at +-pi, which a push at yaw pi crosses back and forth.
     # None: the model kind decides (skills yes, task policies no, as for relative_actions).
@@ -167,6 +171,10 @@ class ModelConfig(JsonConfig):
                  f"masked_proprio indices must lie in [0, {self.proprio_dim}), got {self.masked_proprio}")
         _require(self.encoder_layers >= 0, f"encoder_layers must be >= 0, got {self.encoder_layers}")
         _require(self.objects_dim >= 0, f"objects_dim must be >= 0, got {self.objects_dim}")
+        if self.masked_objects:
+            _require(self.uses_object_state, "masked_objects needs an obs_mode with object state")
+            _require(all(0 <= i < self.objects_dim for i in self.masked_objects),
+                     f"masked_objects indices must lie in [0, {self.objects_dim}), got {self.masked_objects}")
         _require(1 <= self.n_action_steps <= self.horizon,
                  f"n_action_steps must be in [1, horizon={self.horizon}], got {self.n_action_steps}")
         _require(self.time_embed_dim % 2 == 0, f"time_embed_dim must be even, got {self.time_embed_dim}")
@@ -210,6 +218,19 @@ def relative_position_indices(objects_names: Sequence[str]) -> tuple[int, ...]:
     return tuple(i for i in range(len(names) - 2)
                  if names[i].endswith("_x") and names[i + 1] == names[i][:-2] + "_y"
                  and names[i + 2] == names[i][:-2] + "_z")
+
+
+def object_inputs(objects_names: Sequence[str], objects: Sequence[str],
+                  relative_positions: Sequence[int]) -> dict[str, tuple[int, ...]]:
+    """The ``masked_objects`` and ``relative_positions`` of a model that reads the state of ``objects`` only:
+    an object's features are those named ``<object>_<field>`` in ``objects_names`` (a task's layout)."""
+    names = list(objects_names)
+    unknown = sorted(o for o in objects if not any(n.startswith(f"{o}_") for n in names))
+    if unknown:
+        raise ValueError(f"no object-state feature of {unknown} in this layout (it has {names})")
+    kept = {i for i, name in enumerate(names) if any(name.startswith(f"{o}_") for o in objects)}
+    return {"masked_objects": tuple(i for i in range(len(names)) if i not in kept),
+            "relative_positions": tuple(i for i in relative_positions if i in kept)}
 
 
 @dataclass(frozen=True)

@@ -128,6 +128,10 @@ class ObservationEncoder(nn.Module):
             keep = torch.ones(config.proprio_dim)
             keep[list(config.masked_proprio)] = 0.0
             self.register_buffer("proprio_keep", keep, persistent=False)
+        if config.masked_objects:
+            keep = torch.ones(config.objects_dim)
+            keep[list(config.masked_objects)] = 0.0
+            self.register_buffer("objects_keep", keep, persistent=False)
         in_dim = config.proprio_dim
         if config.uses_object_state:
             in_dim += config.objects_dim
@@ -147,7 +151,7 @@ class ObservationEncoder(nn.Module):
         the ``config.derived_state_dim`` features of :func:`derived_state_features`."""
         parts = [proprio * self.proprio_keep if self.config.masked_proprio else proprio]
         if self.config.uses_object_state:
-            parts.append(objects)
+            parts.append(objects * self.objects_keep if self.config.masked_objects else objects)
         if self.config.derived_state_dim:
             parts.append(derived)
         for name, encoder in self.cameras.items():

@@ -40,6 +40,9 @@ class TrainJob:
     # kind skill, fresh: one model per skill (a SkillSet: services/learning/skillset.py) instead of one model
     # conditioned on every description. A fine-tune keeps its parent's layout.
     per_skill: bool = False
+    # kind skill, fresh, per_skill: skill name -> the objects whose state that member reads (object-state
+    # features named <object>_<field>; ModelConfig.masked_objects); a skill not named reads every object.
+    skill_inputs: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
     announce: str = ""  # model name to announce the checkpoint under, e.g. policy/stack3
 
     def __post_init__(self) -> None:
@@ -58,6 +61,15 @@ class TrainJob:
             raise ValueError(f"per_skill is for skill libraries, not a {self.kind!r} model")
         if self.per_skill and self.parent is not None:
             raise ValueError("per_skill chooses a fresh library's layout; a fine-tune keeps its parent's")
+        if self.skill_inputs:
+            if not self.per_skill:
+                raise ValueError("skill_inputs needs per_skill: one model for every skill reads one set of inputs")
+            unknown = sorted(set(self.skill_inputs) - set(self.skills))
+            if unknown:
+                raise ValueError(f"skill_inputs names skills the library lacks: {unknown}")
+            empty = sorted(name for name, objects in self.skill_inputs.items() if not objects)
+            if empty:
+                raise ValueError(f"skill_inputs gives no object to skill(s) {empty}")
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -71,7 +83,8 @@ class TrainJob:
             raise ValueError(f"unknown train-job field(s) {unknown}")
         data = tuple(DataPart(**{**p, "kinds": tuple(p.get("kinds", ())), "episodes": tuple(p.get("episodes", ()))})
                      for p in raw.get("data", ()))
-        return cls(**{**raw, "data": data})
+        inputs = {name: tuple(objects) for name, objects in raw.get("skill_inputs", {}).items()}
+        return cls(**{**raw, "data": data, "skill_inputs": inputs})
 
 
 def _fresh_config(job: TrainJob, reader: Any) -> Any:

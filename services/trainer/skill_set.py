@@ -37,6 +37,7 @@ def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_confi
     are the members' mean at each logged step."""
     from services.learning import TrainResult, load_checkpoint
     from services.learning.checkpoint import CheckpointInfo, save_skill_set
+    from services.learning.config import object_inputs
     from services.learning.skillset import SkillSet
     from services.learning.train import fit
 
@@ -54,6 +55,9 @@ def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_confi
     if missing:  # before any training: a library with a skill nothing demonstrates is a wrong config
         raise ValueError("no demonstration in the training mix is labelled "
                          + ", ".join(f"{library[n]!r} (skill {n!r})" for n in missing))
+    objects_names = DatasetReader(job.data[0].path).features["observation.environment_state"].get("names") or ()
+    for objects in job.skill_inputs.values():  # a wrong object fails here, before any member trains
+        object_inputs(objects_names, objects, ())
     members, infos = {}, {}
     for name, description in library.items():
         parts, kept = mixes[name], name in inherited
@@ -63,6 +67,9 @@ def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_confi
         windows, reader = policy_windows(parts, horizon, images)
         member_parent = Path(job.parent) / parent.checkpoint_meta["members"][name] if kept else None
         model_config = None if kept else (parent.config if parent is not None else fresh_config(job, reader))
+        if not kept and name in job.skill_inputs:
+            model_config = dataclasses.replace(model_config, **object_inputs(
+                objects_names, job.skill_inputs[name], model_config.relative_positions))
         print(f"skill {name}: {len(windows)} windows from {sum(len(p.episodes) for p in parts)} episodes", flush=True)
         members[name], infos[name] = fit(
             windows, config, kind="skill", model_config=model_config, parent=member_parent,

@@ -65,6 +65,9 @@ class Task(ABC):
     shooter_consecutive_ok: ClassVar[int] = 8  # the shooter's c: consecutive OK judgements to accept
     stages: ClassVar[tuple[Stage, ...]]
     objects_names: ClassVar[tuple[str, ...]]  # layout of ``objects_state``
+    # Stage name -> the objects (prefixes of ``objects_names``: ``<object>_<field>``) whose state that
+    # stage's skill needs; a stage not named here needs the whole scene. Skills may read only these.
+    skill_objects: ClassVar[dict[str, tuple[str, ...]]] = {}
     graspable: ClassVar[tuple[str, ...]]  # contact groups the gripper may pick up
     # what a closing gripper may be aiming at (a missed grasp next to one is a failure event)
     grasp_targets: ClassVar[tuple[str, ...] | None] = None  # default: graspable

@@ -47,6 +47,11 @@ class Stack3(Task):
         f"{c}_{f}" for c in ("green", "red", "blue")
         for f in ("x", "y", "z", "qw", "qx", "qy", "qz", "sin4yaw", "cos4yaw")
     )
+    # A pick needs its cube, a place its cube and the one below: the other cubes are not the skill's business.
+    skill_objects: ClassVar[dict[str, tuple[str, ...]]] = {
+        "pick_red": ("red",), "place_red_on_green": ("red", "green"),
+        "pick_blue": ("blue",), "place_blue_on_red": ("blue", "red"),
+    }
     graspable: ClassVar[tuple[str, ...]] = ("red", "blue", "green")
     # (upper, lower) pairs whose "on top" relation the task builds, in order
     stack_pairs: ClassVar[tuple[tuple[str, str], ...]] = (("red", "green"), ("blue", "red"))

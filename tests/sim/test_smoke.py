@@ -47,6 +47,9 @@ def test_task_contract(state_env):
     assert len(set(names)) == len(names)
     for stage in task.stages:
         assert stage.primitive and stage.description
+    assert set(task.skill_objects) <= set(names)
+    for objects in task.skill_objects.values():  # each a prefix of its features in the layout
+        assert objects and all(any(n.startswith(f"{o}_") for n in task.objects_names) for o in objects)
     state = state_env.privileged_state()
     assert state["stage_predicates"] == [False] * len(task.stages)
     assert state["stage_index"] == 0 and state["progress"] == 0.0 and not state["success"]

@@ -73,6 +73,19 @@ def test_the_skills_masked_proprio_is_a_list_of_known_names():
         ImproveConfig(task="drawer", skill_masked_proprio=("grip",))
 
 
+def test_skills_read_their_stages_objects_only_when_asked():
+    from services.improve.config import ImproveConfig
+
+    library = {"pick_red": "pick up the red cube", "place_red_on_green": "place the red cube on the green cube"}
+    assert ImproveConfig(task="stack3").skill_inputs(library) == {}
+    assert _parse(["--skill-object-inputs", "true"])[0].skill_inputs(library) == {
+        "pick_red": ("red",), "place_red_on_green": ("red", "green")}
+    assert ImproveConfig(task="drawer", skill_object_inputs=True).skill_inputs({"open_drawer": "open it"}) == {}
+    with pytest.raises(ValueError, match="skill_object_inputs needs per_skill"):
+        ImproveConfig(task="stack3", skill_object_inputs=True, per_skill=False)
+    assert ImproveConfig.from_recorded({"task": "stack3"}).skill_object_inputs is False
+
+
 def test_the_task_policy_reads_every_proprio_feature_unless_told():
     from services.improve.config import ImproveConfig
 

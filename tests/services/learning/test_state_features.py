@@ -195,3 +195,22 @@ def test_masked_proprio_inputs_do_not_reach_the_encoder():
     assert "proprio_keep" not in encoder.state_dict(), "a checkpoint's tensors do not depend on the mask"
     with pytest.raises(ValueError, match="masked_proprio"):
         ModelConfig(masked_proprio=(9,))
+
+
+def test_object_inputs_keep_the_named_objects_features_and_positions():
+    from services.learning.config import object_inputs
+
+    names = ("tape_x", "tape_y", "tape_z", "drawer_opening", "handle_x", "handle_y", "handle_z")
+    assert object_inputs(names, ("handle", "drawer"), (0, 4)) == {"masked_objects": (0, 1, 2), "relative_positions": (4,)}
+    assert object_inputs(names, ("tape",), (0, 4)) == {"masked_objects": (3, 4, 5, 6), "relative_positions": (0,)}
+    with pytest.raises(ValueError, match=r"no object-state feature of \['hand'\]"):
+        object_inputs(names, ("hand",), ())  # a prefix must end at an underscore: "hand" is not "handle"
+
+
+def test_masked_objects_are_checked_against_the_layout():
+    from services.learning import ModelConfig
+
+    with pytest.raises(ValueError, match="masked_objects indices must lie in"):
+        ModelConfig(objects_dim=4, masked_objects=(4,))
+    with pytest.raises(ValueError, match="masked_objects needs an obs_mode with object state"):
+        ModelConfig(obs_mode="rgb", objects_dim=4, masked_objects=(0,))

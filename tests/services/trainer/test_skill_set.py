@@ -126,3 +126,44 @@ def test_a_corrupt_member_or_a_bad_set_is_refused_by_name(skill_demos, tmp_path)
     meta_path.write_text(json.dumps(meta))
     with pytest.raises(CheckpointError, match="member 'pick_red' has a bad directory name ''"):
         load_checkpoint(result.checkpoint_path, kind="skill")
+
+
+def test_skill_inputs_mask_the_objects_a_member_does_not_need(skill_demos, tmp_path):
+    inputs = {"pick_red": ("red",)}
+    result = run(TrainJob.from_dict(json.loads(json.dumps(TrainJob(
+        kind="skill", data=(DataPart(skill_demos),), out=str(tmp_path), skills=LIBRARY, per_skill=True,
+        skill_inputs=inputs, train=QUICK, model={"text_encoder": "hashed"}).to_dict()))))
+    loaded = load_checkpoint(result.checkpoint_path, kind="skill")
+    pick, place = (loaded.members[name].config for name in LIBRARY)
+    # Stack-3's layout: green, red, blue, nine features each; only red's (9-17) and its position are read
+    assert pick.masked_objects == tuple(range(9)) + tuple(range(18, 27)) and pick.relative_positions == (9,)
+    assert place.masked_objects == () and place.relative_positions == (0, 9, 18)
+    obs = _observation()
+    moved = {**obs, "state": {**obs["state"], "objects": obs["state"]["objects"].copy()}}
+    moved["state"]["objects"][[0, 1, 18, 19]] += 0.05  # the green and blue cubes move, red stays
+    noise = np.random.default_rng(0).standard_normal((1, 16, 7)).astype(np.float32)
+    member = loaded.members["pick_red"]
+    np.testing.assert_array_equal(member.sample_batch([{**obs, "instruction": LIBRARY["pick_red"]}], noise),
+                                  member.sample_batch([{**moved, "instruction": LIBRARY["pick_red"]}], noise))
+    other = loaded.members["place_red_on_green"]
+    assert not np.array_equal(other.sample_batch([{**obs, "instruction": LIBRARY["place_red_on_green"]}], noise),
+                              other.sample_batch([{**moved, "instruction": LIBRARY["place_red_on_green"]}], noise))
+
+
+@pytest.mark.parametrize("change, problem", [
+    ({"per_skill": False}, "skill_inputs needs per_skill"),
+    ({"skill_inputs": {"pick_blue": ("blue",)}}, r"lacks: \['pick_blue'\]"),
+    ({"skill_inputs": {"pick_red": ()}}, r"no object to skill\(s\) \['pick_red'\]"),
+])
+def test_skill_inputs_are_checked(skill_demos, tmp_path, change, problem):
+    job = {"kind": "skill", "data": (DataPart(skill_demos),), "out": str(tmp_path), "skills": LIBRARY,
+           "per_skill": True, "skill_inputs": {"pick_red": ("red",)}}
+    with pytest.raises(ValueError, match=problem):
+        TrainJob(**{**job, **change})
+
+
+def test_skill_inputs_naming_an_object_the_data_lacks_fail_before_training(skill_demos, tmp_path):
+    with pytest.raises(ValueError, match=r"no object-state feature of \['purple'\]"):
+        run(TrainJob(kind="skill", data=(DataPart(skill_demos),), out=str(tmp_path), skills=LIBRARY,
+                     per_skill=True, skill_inputs={"pick_red": ("purple",)}, train=QUICK,
+                     model={"text_encoder": "hashed"}))
