@@ -56,7 +56,7 @@ COMPLETE_CHECK_EVERY = 2
 SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
                                                    "policy_masked_proprio": [], "verify_every": 0,
                                                    "policy_exec": 8, "robots": 1,
-                                                   "skill_object_inputs": False}
+                                                   "skill_object_inputs": False, "repair_weight": 1.0}
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -117,6 +117,10 @@ class ImproveConfig:
                                                         "(names of sim.spec.PROPRIO_NAMES; empty: none)")
     value_steps: int = option(2000, "training steps of the value model")
     finetune_steps: int = option(1500, "steps of each round's fine-tune from the previous checkpoint")
+    # Sirius-style source weights: D_0 stays 1. Offline on Stack-3 (docs/results, "Weighting the repairs"), 10 and
+    # 40 moved unaided success no more than 1 did.
+    repair_weight: float = option(1.0, "how much more often a round's update draws a retained repair window than a "
+                                       "D_0 window (1: the plain union D_0 u R_0 ... R_k)")
     # Below a fresh model's: a fine-tune adjusts the policy, it does not relearn it.
     finetune_lr: float = option(1e-3, "learning rate of each round's fine-tune")
     batch_size: int = option(256, "training batch size (windows per step)")
@@ -158,6 +162,8 @@ class ImproveConfig:
             raise ValueError(f"skill_hold_steps must be >= 0, got {self.skill_hold_steps}")
         if not 0 <= self.skill_action_noise < 0.1:
             raise ValueError(f"skill_action_noise must be in [0, 0.1) m, got {self.skill_action_noise}")
+        if not self.repair_weight > 0:
+            raise ValueError(f"repair_weight must be positive, got {self.repair_weight}")
         if not self.finetune_lr > 0:
             raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
         if min(self.demos, self.eval_episodes, self.policy_steps, self.rollouts, self.policy_exec, self.robots) < 0:

@@ -275,7 +275,8 @@ class Experiment:
             events = list(self.events)
         round_data = self._round_dirs(k)
         parts = [DataPart(str(self._path("d0")))]
-        parts += [DataPart(str(path), take="repairs") for j in range(k + 1) for path in self._round_dirs(j)
+        parts += [DataPart(str(path), take="repairs", weight=cfg.repair_weight) for j in range(k + 1)
+                  for path in self._round_dirs(j)
                   if (path / "meta" / "info.json").exists()]
         started = time.monotonic()
         update = self._train(TrainJob(kind="policy", data=tuple(parts), out=str(self.root / "checkpoints"),

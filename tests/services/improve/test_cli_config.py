@@ -86,6 +86,16 @@ def test_skills_read_their_stages_objects_only_when_asked():
     assert ImproveConfig.from_recorded({"task": "stack3"}).skill_object_inputs is False
 
 
+def test_the_repairs_weight_in_an_update_is_a_positive_setting():
+    from services.improve.config import ImproveConfig
+
+    assert ImproveConfig(task="stack3").repair_weight == 1.0
+    assert _parse(["--repair-weight", "5"])[0].recorded()["repair_weight"] == 5.0
+    with pytest.raises(ValueError, match="repair_weight must be positive, got 0"):
+        ImproveConfig(task="stack3", repair_weight=0.0)
+    assert ImproveConfig.from_recorded({"task": "stack3"}).repair_weight == 1.0
+
+
 def test_the_task_policy_reads_every_proprio_feature_unless_told():
     from services.improve.config import ImproveConfig
 
