@@ -55,9 +55,12 @@ def run_skill_set(job: Any, horizon: int, images: bool, config: Any, fresh_confi
     if missing:  # before any training: a library with a skill nothing demonstrates is a wrong config
         raise ValueError("no demonstration in the training mix is labelled "
                          + ", ".join(f"{library[n]!r} (skill {n!r})" for n in missing))
-    objects_names = DatasetReader(job.data[0].path).features["observation.environment_state"].get("names") or ()
-    for objects in job.skill_inputs.values():  # a wrong object fails here, before any member trains
-        object_inputs(objects_names, objects, ())
+    objects_names: tuple[str, ...] = ()
+    if job.skill_inputs:  # a wrong object fails here, before any member trains
+        state = DatasetReader(job.data[0].path).features.get("observation.environment_state")
+        objects_names = tuple((state or {}).get("names") or ())
+        for objects in job.skill_inputs.values():
+            object_inputs(objects_names, objects, ())
     members, infos = {}, {}
     for name, description in library.items():
         parts, kept = mixes[name], name in inherited
