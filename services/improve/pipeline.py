@@ -43,6 +43,15 @@ def collect_command(cfg: ImproveConfig, k: int) -> Command:
                                          "dataset": f"round-{k}", "params": cfg.shooting().to_wire()})
 
 
+def update_mix(cfg: ImproveConfig, d0: Path, rounds: list[list[Path]]) -> tuple[DataPart, ...]:
+    """A round's update data: D_0 whole and the retained repairs of each dataset in ``rounds`` (R_0 ... R_k, one
+    list of robot datasets per round; one without an ``info.json``, a robot that recorded nothing, is left out),
+    each repair window drawn ``cfg.repair_weight`` times as often as a D_0 window."""
+    return (DataPart(str(d0)),) + tuple(DataPart(str(path), take="repairs", weight=cfg.repair_weight)
+                                        for paths in rounds for path in paths
+                                        if (path / "meta" / "info.json").exists())
+
+
 def evaluate_command(cfg: ImproveConfig) -> Command:
     """The unaided evaluation on the run's evaluation seeds, executing as many actions per chunk as it collects."""
     return Command(name="evaluate", args={"seeds": cfg.seeds("eval", cfg.n_eval), "n_exec": cfg.shooting().n_exec})
@@ -274,12 +283,9 @@ class Experiment:
         with self._events_lock:
             events = list(self.events)
         round_data = self._round_dirs(k)
-        parts = [DataPart(str(self._path("d0")))]
-        parts += [DataPart(str(path), take="repairs", weight=cfg.repair_weight) for j in range(k + 1)
-                  for path in self._round_dirs(j)
-                  if (path / "meta" / "info.json").exists()]
+        parts = update_mix(cfg, self._path("d0"), [self._round_dirs(j) for j in range(k + 1)])
         started = time.monotonic()
-        update = self._train(TrainJob(kind="policy", data=tuple(parts), out=str(self.root / "checkpoints"),
+        update = self._train(TrainJob(kind="policy", data=parts, out=str(self.root / "checkpoints"),
                                       parent=current["path"], announce=f"policy/{cfg.task}",
                                       train=cfg.update_training()))
         update["wall_s"] = round(time.monotonic() - started, 2)

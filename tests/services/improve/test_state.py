@@ -77,3 +77,20 @@ def test_a_run_from_before_policy_exec_existed_executed_8_actions_per_chunk(tmp_
     State(tmp_path / "state.json").adopt(settings(tmp_path))
     with pytest.raises(SettingsMismatch, match=r"policy_exec 8 -> 4"):
         State(tmp_path / "state.json").adopt(settings(tmp_path, policy_exec=4))
+
+
+def test_an_update_mixes_d0_with_every_rounds_recorded_repairs_at_the_repair_weight(tmp_path):
+    from services.improve.pipeline import update_mix
+
+    rounds = []
+    for k, robots in enumerate((("r0", "r1"), ("r0",))):
+        rounds.append([tmp_path / f"round-{k}" / robot for robot in robots])
+        for path in rounds[-1]:
+            if (k, path.name) != (0, "r1"):  # r1 recorded nothing in round 0: no dataset there
+                (path / "meta").mkdir(parents=True)
+                (path / "meta" / "info.json").write_text("{}")
+    parts = update_mix(ImproveConfig(task="stack3", repair_weight=5.0), tmp_path / "d0", rounds)
+    assert [(p.path, p.take, p.weight) for p in parts] == [
+        (str(tmp_path / "d0"), "all", 1.0),
+        (str(tmp_path / "round-0" / "r0"), "repairs", 5.0),
+        (str(tmp_path / "round-1" / "r0"), "repairs", 5.0)]
