@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def main(argv: list[str] | None = None) -> int:
     import torch
 
+    from services.improve.config import SETTINGS_BEFORE_THEY_EXISTED, ImproveConfig
     from services.learning import load_checkpoint
     from services.learning.features import ACTION, ACTION_IS_PAD
     from services.trainer.data import DataPart, policy_windows
@@ -45,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     sets["D_0"] = policy_windows([DataPart(state["phases"]["demos"]["path"])], 16, False)[0]
     rng = np.random.default_rng(0)
     drawn = {name: rng.choice(len(w), min(len(w), args.windows), replace=False) for name, w in sets.items() if len(w)}
-    n_exec = int(state["config"].get("policy_exec", 8)) or 8
+    n_exec = (ImproveConfig.from_recorded(state["config"]).n_policy_exec if "config" in state
+              else SETTINGS_BEFORE_THEY_EXISTED["policy_exec"])
     print(f"\n## Chunk error on retained repairs ({args.run_dir}; first {n_exec} actions, TCP position, cm)\n")
     print("| checkpoint | " + " | ".join(drawn) + " |")
     print("|---|" + "---:|" * len(drawn))
