@@ -369,7 +369,7 @@ kill_service() {
         done
         grep -q '^watching' "$watch" && break
         echo "the liveliness watcher did not start (attempt $attempt):"; cat "$watch"
-        kill "$watcher" 2>/dev/null
+        kill "$watcher" 2>/dev/null || true  # it has usually exited already (under set -e a failed kill ends the step)
         [ "$attempt" -lt 3 ] || return 1
         sleep 1
     done
