@@ -64,15 +64,17 @@ def _bus_round(task: str, mode: str, rollouts: int, root: Path) -> tuple[dict, I
 
 
 def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, skills_path: str | None = None,
-               robot=None, critic=None, skills=None):
+               robot=None, critic=None, skills=None, policy_noise_scale: float = 1.0):
     """The shooting loop of a run's checkpoints (``state.json`` phases) on ``env``, every component a local
-    object in place of its bus client (the same interfaces), the sim-truth judge reading ``env``.
+    object in place of its bus client (the same interfaces), the sim-truth judge reading ``env``; the policy
+    draws its noise as a one-robot stack's policy server at ``policy_noise_scale`` does.
 
     ``robot`` (a ``SimRobot`` on ``env``), ``critic`` and ``skills`` replace the run's own where given."""
     import torch
 
     from services.judge.backends.sim_truth import SimTruthJudge
     from services.learning import SkillLibrary, load_checkpoint
+    from services.serving.noise import EpisodeNoise
     from services.shooter.loop import ShootingLoop
     from services.sim.robot import SimRobot
 
@@ -80,7 +82,8 @@ def local_loop(env, phases: dict, params, emit, policy_path: str | None = None, 
     # thread count's float rounding would change them
     torch.set_num_threads(1)
     robot = robot or SimRobot("r0", env)
-    return ShootingLoop(robot, load_checkpoint(policy_path or phases["policy0"]["path"], kind="policy"),
+    policy = EpisodeNoise(load_checkpoint(policy_path or phases["policy0"]["path"], kind="policy"), policy_noise_scale)
+    return ShootingLoop(robot, policy,
                         critic or load_checkpoint(phases["value"]["path"], kind="value"),
                         skills or SkillLibrary(load_checkpoint(skills_path or phases["skills"]["path"], kind="skill")),
                         SimTruthJudge(lambda _robot_id: robot.state()), params, emit,
@@ -93,7 +96,8 @@ def _in_process_rate(task: str, mode: str, state: dict, cfg: ImproveConfig) -> t
     from sim.env import Env
 
     env = Env(task, cameras=() if mode == "state" else ("front", "wrist"))
-    loop = local_loop(env, state["phases"], cfg.shooting(), lambda *event: None)
+    loop = local_loop(env, state["phases"], cfg.shooting(), lambda *event: None,
+                      policy_noise_scale=cfg.n_policy_noise_scale)
     steps, summaries, started = 0, [], time.monotonic()
     try:
         for seed in cfg.seeds("collect", cfg.n_rollouts, 0):

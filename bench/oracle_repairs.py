@@ -127,7 +127,7 @@ def collect(state: dict[str, Any], round_index: int, policy_path: str, out: Path
 
     params = cfg.shooting(consecutive_ok=handback_c) if handback == "truth" else cfg.shooting()
     loop = local_loop(env, state["phases"], params, emit, policy_path=policy_path, robot=robot, critic=critic,
-                      skills=experts)
+                      skills=experts, policy_noise_scale=cfg.n_policy_noise_scale)
     results = []
     try:
         for seed in tqdm(cfg.seeds("collect", rollouts, round_index), desc=f"{skills_kind} skills, {handback} "
@@ -150,6 +150,7 @@ def update_and_evaluate(state: dict[str, Any], parent: str, repairs: list[str], 
     evaluation: (the new checkpoint's path, the evaluation)."""
     from services.improve.config import ImproveConfig
     from services.learning import load_checkpoint
+    from services.serving.noise import EpisodeNoise
     from services.shooter.evaluate import evaluate
     from services.sim.robot import SimRobot
     from services.trainer.data import DataPart
@@ -167,8 +168,8 @@ def update_and_evaluate(state: dict[str, Any], parent: str, repairs: list[str], 
     torch.set_num_threads(1)
     env = Env(cfg.task, cameras=())
     try:
-        evaluation = evaluate(SimRobot(ROBOT, env), load_checkpoint(str(result.checkpoint_path), kind="policy"),
-                              env.task.instruction, cfg.seeds("eval", cfg.n_eval))
+        policy = EpisodeNoise(load_checkpoint(str(result.checkpoint_path), kind="policy"), cfg.n_policy_noise_scale)
+        evaluation = evaluate(SimRobot(ROBOT, env), policy, env.task.instruction, cfg.seeds("eval", cfg.n_eval))
     finally:
         env.close()
     return str(result.checkpoint_path), evaluation.as_dict()

@@ -3,7 +3,7 @@
 ``python bench/repair_fit.py RUN_DIR [--windows 600] [--checkpoint EXTRA ...]``
 
 For the run's initial policy and each round's update (``state.json``), and any extra policy checkpoints, the
-first ``n_exec`` actions of the chunk it samples (fixed noise) on windows of each round's retained repairs R_k
+first ``n_exec`` actions of the chunk it samples (fixed noise, at the run's noise scale) on windows of each round's retained repairs R_k
 and of the expert demos D_0 are compared with the actions executed there: mean TCP position error in cm. The
 update after round k trained on R_0 ... R_k, so the cells right of the diagonal are repairs it never saw,
 taken at the states the updated policy failed in: a drop there is the repairs carrying over; a drop on the
@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def main(argv: list[str] | None = None) -> int:
     import torch
 
-    from services.improve.config import SETTINGS_BEFORE_THEY_EXISTED, ImproveConfig
+    from services.improve.config import ImproveConfig
     from services.learning import load_checkpoint
     from services.learning.features import ACTION, ACTION_IS_PAD
     from services.trainer.data import DataPart, policy_windows
@@ -46,8 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     sets["D_0"] = policy_windows([DataPart(state["phases"]["demos"]["path"])], 16, False)[0]
     rng = np.random.default_rng(0)
     drawn = {name: rng.choice(len(w), min(len(w), args.windows), replace=False) for name, w in sets.items() if len(w)}
-    n_exec = (ImproveConfig.from_recorded(state["config"]).n_policy_exec if "config" in state
-              else SETTINGS_BEFORE_THEY_EXISTED["policy_exec"])
+    recorded = (ImproveConfig.from_recorded(state["config"]) if "config" in state
+                else ImproveConfig.from_recorded({"task": "stack3"}))  # a run from before any was recorded: as it ran
+    n_exec, noise_scale = recorded.n_policy_exec, recorded.n_policy_noise_scale
     print(f"\n## Chunk error on retained repairs ({args.run_dir}; first {n_exec} actions, TCP position, cm)\n")
     print("| checkpoint | " + " | ".join(drawn) + " |")
     print("|---|" + "---:|" * len(drawn))
@@ -56,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         cells = []
         for name, indices in drawn.items():
             batch = sets[name].get_batch(indices)
-            noise = np.random.default_rng(1).standard_normal((len(indices), *policy.chunk_shape)).astype(np.float32)
+            noise = noise_scale * np.random.default_rng(1).standard_normal((len(indices), *policy.chunk_shape))
+            noise = noise.astype(np.float32)
             sampled = policy.sample_features(batch, noise)[:, :n_exec, :3]
             executed = np.asarray(batch[ACTION])[:, :n_exec, :3]
             valid = ~np.asarray(batch[ACTION_IS_PAD], bool)[:, :n_exec]

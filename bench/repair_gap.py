@@ -87,7 +87,9 @@ def main(argv: list[str] | None = None) -> int:
                                           step - int(pending["step"])))
             pending["stage"] = None
 
-    loop = local_loop(env, phases, params, on_event, policy_path=args.policy, skills_path=args.skills)
+    noise_scale = ImproveConfig.from_recorded(state["config"]).n_policy_noise_scale if "config" in state else 1.0
+    loop = local_loop(env, phases, params, on_event, policy_path=args.policy, skills_path=args.skills,
+                      policy_noise_scale=noise_scale)
     statuses: dict[str, int] = defaultdict(int)
     first = SEED_BASE["collect"]  # round 0's collection seeds
     for seed in tqdm(range(first, first + args.rollouts), desc=f"{task} shooting rollouts", unit="ep"):

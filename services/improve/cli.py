@@ -16,7 +16,7 @@ import sys
 import time
 
 from services.improve.config import QUICK, ImproveConfig
-from services.improve.pipeline import Experiment, SettingsMismatch, StackIncomplete
+from services.improve.pipeline import Experiment, SettingsMismatch, StackIncomplete, StackMismatch
 from services.improve.report import write
 from shared.bus import Bus, BusConfig
 from shared.launcher import StackFailed, launch
@@ -61,8 +61,8 @@ def _stack_args(cfg: ImproveConfig) -> dict[str, list[str]]:
     servers = model_server_args(cfg.n_robots)
     return {
         "sim": ["--task", cfg.task, "--cameras", cameras],
-        "policy": ["--task", cfg.task, *servers.get("policy", [])],
-        "skills": servers.get("skills", []),
+        "policy": ["--task", cfg.task, "--noise-scale", str(cfg.n_policy_noise_scale), *servers.get("policy", [])],
+        "skills": ["--noise-scale", str(cfg.n_skill_noise_scale), *servers.get("skills", [])],
         "value": ["--task", cfg.task, *servers.get("value", [])],
         "judge": ["--backend", cfg.judge],
         "recorder": ["--root", str(cfg.root / "datasets"), "--rerun", "file"],
@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     except SettingsMismatch as exc:
         print(f"skillshot improve: {exc}", file=sys.stderr)
         return 2
-    except StackIncomplete as exc:
+    except (StackIncomplete, StackMismatch) as exc:
         print(f"skillshot improve: {exc}", file=sys.stderr)
         return 1
     finally:

@@ -35,6 +35,20 @@ TASK_DEFAULTS: dict[str, dict[str, int]] = {
                "robots": 2},
     "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4},
 }
+# The chunk servers' sampling temperature (services.serving.server.ChunkServerConfig.noise_scale) per task and
+# model: the std of the initial noise of the policy's and the skills' chunks, in collection and evaluation alike.
+# Stack-3 (docs/results/README.md, "Sampling temperature"): the initial policies of three training seeds succeed
+# 0.10 / 0.23 / 0.23 at 1 and 0.30 / 0.33 / 0.43 at 0.3; the default loop on them, policy and skills both at 0.3,
+# went 0.33 -> 0.50, 0.33 -> 0.53, ... (plateaus +20 points) against +20 / +17 / +7 at 1; with the skills at 1 seed
+# 0 went 0.33 -> 0.47 (skill repair success 0.33-0.38 against 0.32-0.46).
+TASK_NOISE_SCALES: dict[str, dict[str, float]] = {"stack3": {"policy": 0.3, "skills": 0.3}}
+
+
+def task_noise_scale(task: str, model: str) -> float:
+    """The noise scale ``model`` ("policy" or "skills") samples at on ``task`` by default (1 where not set)."""
+    return TASK_NOISE_SCALES.get(task, {}).get(model, 1.0)
+
+
 # What a setting left at its "task's default" value means on a task TASK_DEFAULTS does not set it for.
 DEFAULTS_ELSEWHERE: dict[str, int] = {"demos": 10, "policy_steps": 3000, "rollouts": 20, "verify_every": 0,
                                       "policy_exec": 8, "eval_episodes": 20, "robots": 1}
@@ -56,7 +70,8 @@ COMPLETE_CHECK_EVERY = 2
 SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_steps": 0, "skill_masked_proprio": [],
                                                    "policy_masked_proprio": [], "verify_every": 0,
                                                    "policy_exec": 8, "robots": 1,
-                                                   "skill_object_inputs": False, "repair_weight": 1.0}
+                                                   "skill_object_inputs": False, "repair_weight": 1.0,
+                                                   "policy_noise_scale": 1.0, "skill_noise_scale": 1.0}
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -130,6 +145,11 @@ class ImproveConfig:
     # sin/cos). Drawer, default run: unaided 0.00 -> 0.35 over 4 rounds with it, 0.10 -> 0.20 without
     # (docs/results): an absolute-target policy does not learn from its retained repairs.
     policy_relative: bool = option(True, "task policy in the skills' representation (TCP-relative chunks and objects)")
+    policy_noise_scale: float = option(-1.0, "std of the task policy's initial noise in every rollout and evaluation "
+                                             "(-1: the task's default, 0.3 on Stack-3, 1 elsewhere; 1: the "
+                                             "standard normal it was trained from; 0: deterministic)")
+    skill_noise_scale: float = option(-1.0, "std of the skills' initial noise (-1: the task's default, 0.3 on "
+                                            "Stack-3, 1 elsewhere)")
     judge: str = option("sim-truth", "judge backend: sim-truth, openai or gemini")
     seed: int = option(0, "training seed (the data's seed ranges are fixed: SEED_BASE)")
     port: int = option(0, "router port of the stack this run starts (0: pick a free one)")
@@ -164,6 +184,9 @@ class ImproveConfig:
             raise ValueError(f"skill_action_noise must be in [0, 0.1) m, got {self.skill_action_noise}")
         if not self.repair_weight > 0:
             raise ValueError(f"repair_weight must be positive, got {self.repair_weight}")
+        for name in ("policy_noise_scale", "skill_noise_scale"):
+            if not (getattr(self, name) == -1.0 or 0.0 <= getattr(self, name) <= 1.0):
+                raise ValueError(f"{name} must be in [0, 1], or -1 for the task's default, got {getattr(self, name)}")
         if not self.finetune_lr > 0:
             raise ValueError(f"finetune_lr must be positive, got {self.finetune_lr}")
         if min(self.demos, self.eval_episodes, self.policy_steps, self.rollouts, self.policy_exec, self.robots) < 0:
@@ -219,7 +242,8 @@ class ImproveConfig:
         settings = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
         return {**settings, "policy_steps": self.n_policy_steps, "rollouts": self.n_rollouts,  # lists: as state.json
                 "verify_every": self.n_verify_every, "policy_exec": self.n_policy_exec,  # gives them back
-                "robots": self.n_robots}
+                "robots": self.n_robots, "policy_noise_scale": self.n_policy_noise_scale,
+                "skill_noise_scale": self.n_skill_noise_scale}
 
     @property
     def n_policy_steps(self) -> int:
@@ -236,6 +260,14 @@ class ImproveConfig:
     @property
     def n_policy_exec(self) -> int:
         return self.policy_exec or self._task_default("policy_exec")
+
+    @property
+    def n_policy_noise_scale(self) -> float:
+        return task_noise_scale(self.task, "policy") if self.policy_noise_scale == -1.0 else self.policy_noise_scale
+
+    @property
+    def n_skill_noise_scale(self) -> float:
+        return task_noise_scale(self.task, "skills") if self.skill_noise_scale == -1.0 else self.skill_noise_scale
 
     @property
     def n_eval(self) -> int:

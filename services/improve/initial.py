@@ -26,6 +26,8 @@ from sim.registry import TASKS
 # dithers): the value model must learn to flag that, so such episodes get a ground-truth "no progress"
 # failure. Longer than any skill needs for its stage (< 6 s in the expert demos).
 NO_PROGRESS_S = 8.0
+# Entropy tag of the labelled rollouts' noise generator (beside the policy's noise seed) at a noise scale below 1.
+LABELLED_NOISE_STREAM = 7
 
 
 # Fewer episodes than this per extra process run faster in one: spawning a worker (imports, Env) takes
@@ -76,13 +78,15 @@ def skill_demos(task: str, out: Path, per_stage: int, seed: int, cameras: tuple[
 
 
 def labelled_rollouts(task: str, policy_path: str, out: Path, seeds: list[int], cameras: tuple[str, ...],
-                      n_exec: int) -> Path:
-    """Roll the policy out alone (``n_exec`` actions of each chunk, as the loop runs it); keep every episode
-    with its ground-truth failure events."""
+                      n_exec: int, noise_scale: float = 1.0) -> Path:
+    """Roll the policy out alone (``n_exec`` actions of each chunk, its initial noise at std ``noise_scale``, as
+    the loop runs it); keep every episode with its ground-truth failure events."""
     _fresh(out)
     from services.learning import load_checkpoint
+    from services.serving.noise import scaled
 
     policy = load_checkpoint(policy_path, kind="policy")
+    draws = np.random.default_rng([policy.config.noise_seed, LABELLED_NOISE_STREAM])
     env = Env(task, cameras=cameras)
     writer = DatasetWriter.create(out, fps=int(round(1 / env.control_dt)),
                                   features=build_features(env.task, env.cameras, env.resolution))
@@ -95,7 +99,10 @@ def labelled_rollouts(task: str, policy_path: str, out: Path, seeds: list[int], 
             done = False
             stage, stage_since, stuck = env.monitor.stage_index, 0, []
             while not done:
-                chunk = policy.sample({**obs, "instruction": env.task.instruction})
+                # at std 1 the model's own draws, as before the setting existed
+                noise = (None if noise_scale == 1.0 else
+                         scaled(draws.standard_normal(policy.noise_shape, dtype=np.float32), noise_scale))
+                chunk = policy.sample({**obs, "instruction": env.task.instruction}, noise)
                 for action in np.asarray(chunk, np.float32)[:n_exec]:
                     writer.add_frame(frame_from(obs, action, env.monitor.stage_index, "policy"))
                     obs, _, terminated, truncated, _ = env.step(action)

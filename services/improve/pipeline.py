@@ -65,6 +65,10 @@ class StackIncomplete(RuntimeError):
     """The stack lacks a robot the run collects with (``--robots N`` needs sims and shooters r0 .. r{N-1})."""
 
 
+class StackMismatch(RuntimeError):
+    """A server of the stack runs with other settings than the run's (a chunk server's noise scale)."""
+
+
 class State:
     """``state.json``: what finished, atomically rewritten after every phase."""
 
@@ -196,9 +200,21 @@ class Experiment:
             raise StackIncomplete(f"the stack has no live {', '.join(missing)}: a run with robots {len(self.robots)} "
                                   f"needs a sim and a shooter for each of {', '.join(self.robots)}")
 
+    def check_sampling(self) -> None:
+        """Raise :class:`StackMismatch` if the policy or skills server samples at another noise scale than the
+        run's (a stack started by hand or for another run): its rollouts and evaluations would not be this run's."""
+        wanted = {"policy": (self.cfg.n_policy_noise_scale, "--policy-noise-scale"),
+                  "skills": (self.cfg.n_skill_noise_scale, "--skill-noise-scale")}
+        for role, (scale, option) in wanted.items():
+            served = self.info[role].call(Command(name="info")).data.get("noise_scale", 1.0)
+            if served != scale:
+                raise StackMismatch(f"the stack's {role} server samples at noise_scale {served}, this run at {scale}: "
+                                    f"restart it with --noise-scale {scale}, or run with {option} {served}")
+
     def run(self) -> dict[str, Any]:
         cfg = self.cfg
         self.check_robots()
+        self.check_sampling()
         self.root.mkdir(parents=True, exist_ok=True)
         self.state.adopt(cfg.recorded())
         d0 = self._path("d0")
@@ -220,7 +236,7 @@ class Experiment:
         n_train = max(1, (2 * cfg.labelled_rollouts) // 3)
         self._timed("labelled", lambda: {"path": str(initial.labelled_rollouts(
             cfg.task, policy["path"], labelled, cfg.seeds("labelled", cfg.labelled_rollouts), self.cameras,
-            cfg.n_policy_exec)),
+            cfg.n_policy_exec, cfg.n_policy_noise_scale)),
             "train_episodes": n_train})
         value = self._timed("value", lambda: self._train_value(labelled, n_train, model))
         self._announce("skills", skills)

@@ -5,14 +5,14 @@ from __future__ import annotations
 import dataclasses
 
 from services.serving.chunks import check_against, observation_dict, request_noise, sample_chunks
-from services.serving.server import ModelServerConfig, ModelService
+from services.serving.server import ChunkServerConfig, ModelService
 from shared.keys import check_segment
 from shared.messages import ActionChunk, PolicyRequest
 from shared.service import option
 
 
 @dataclasses.dataclass(frozen=True)
-class PolicyConfig(ModelServerConfig):
+class PolicyConfig(ChunkServerConfig):
     """The task policy of one task."""
 
     task: str = option("stack3", "task whose policy this serves (names the key srv/policy/<task>/infer)")

@@ -24,9 +24,9 @@ def check_against(model: Any, obs: dict[str, Any]) -> None:
 
 def request_noise(service: Any, request: PolicyRequest, model: Any, checkpoint: str) -> np.ndarray:
     """The request's own noise, checked against ``model``'s shape (a bad one would fail its whole batch),
-    or its episode's next draw (:meth:`services.serving.server.ModelService.noise`)."""
+    or its episode's next draw at the server's ``noise_scale`` (:meth:`services.serving.server.ModelService.noise`)."""
     if request.noise is None:
-        return service.noise(request.observation, model, checkpoint)
+        return service.noise(request.observation, model, checkpoint, service.config.noise_scale)
     if tuple(request.noise.shape) != tuple(model.noise_shape):
         raise WireError(f"shape {tuple(request.noise.shape)} != the model's {tuple(model.noise_shape)}", "noise")
     return request.noise

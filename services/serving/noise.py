@@ -79,17 +79,25 @@ class EpisodeStreams:
             return self._stream(ref).random(count)
 
 
+def scaled(noise: np.ndarray, scale: float) -> np.ndarray:
+    """A standard-normal draw at std ``scale`` (a chunk server's ``noise_scale``); at 1 the draw itself, so a
+    server at the default gives the chunks it gave before the setting existed."""
+    return noise if scale == 1.0 else (noise * np.float32(scale)).astype(noise.dtype, copy=False)
+
+
 class EpisodeNoise:
     """A local chunk source (a loaded policy or skill) that draws the noise of a request bringing none as a model
-    server does, from the request's episode stream: an in-process evaluation then plays the episodes a one-robot
-    stack plays (``obs`` as :func:`services.shooter.interfaces.model_observation` makes it)."""
+    server does, from the request's episode stream and at its ``noise_scale``: an in-process evaluation then plays
+    the episodes a one-robot stack plays (``obs`` as :func:`services.shooter.interfaces.model_observation` makes it)."""
 
-    def __init__(self, model: Any):
-        self.model = model
+    def __init__(self, model: Any, scale: float = 1.0):
+        if not 0.0 <= scale <= 1.0:
+            raise ValueError(f"noise scale must be in [0, 1], got {scale}")
+        self.model, self.scale = model, scale
         self.streams = EpisodeStreams(model.config.noise_seed)
 
     def sample(self, obs: dict[str, Any], noise: np.ndarray | None = None) -> np.ndarray:
         if noise is None:
             ref = EpisodeRef(obs.get("robot_id", "local"), obs.get("episode", -1), obs.get("seed", -1))
-            noise = self.streams.normal(ref, self.model.noise_shape)
+            noise = scaled(self.streams.normal(ref, self.model.noise_shape), self.scale)
         return self.model.sample(obs, noise)

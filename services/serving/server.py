@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from services.serving.batcher import Batcher
-from services.serving.noise import EpisodeRef, EpisodeStreams
+from services.serving.noise import EpisodeRef, EpisodeStreams, scaled
 from shared.messages import CheckpointAnnouncement, Observation
 from shared.service import Service, ServiceConfig, option
 
@@ -47,6 +47,23 @@ class ModelServerConfig(ServiceConfig):
         super().__post_init__()
         if self.max_batch < 1 or self.torch_threads < 1:
             raise ValueError("max_batch and torch_threads must be >= 1")
+
+
+# Stack-3's initial policies (400 demos, three training seeds, N = 30, docs/results/README.md "Sampling
+# temperature"): unaided success 0.10 / 0.23 / 0.23 at 1, 0.23 / 0.27 / 0.37 at 0.5, 0.30 / 0.33 / 0.43 at 0.3,
+# 0.37 / 0.33 / 0.40 at 0: the standard-normal draw scatters a BC policy's grasps and placements.
+@dataclasses.dataclass(frozen=True)
+class ChunkServerConfig(ModelServerConfig):
+    """A server of action chunks (task policy, skills): also how widely it samples."""
+
+    noise_scale: float = option(1.0, "std of the initial noise drawn for a request that brings none (1: the "
+                                     "standard normal the model was trained from; below 1 samples nearer the "
+                                     "model's typical chunk, 0 deterministically); a request's own noise is used as given")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 <= self.noise_scale <= 1.0:
+            raise ValueError(f"noise_scale must be in [0, 1], got {self.noise_scale}")
 
 
 def _import_learning() -> None:
@@ -161,15 +178,15 @@ class ModelService(Service):
         except Exception:  # a bad checkpoint must not take the server down: keep serving the old one
             log.exception("reload from %s failed; still serving %s", path, self.slot.checkpoint_id)
 
-    def noise(self, observation: Observation, model: Any, checkpoint: str) -> np.ndarray:
+    def noise(self, observation: Observation, model: Any, checkpoint: str, scale: float = 1.0) -> np.ndarray:
         """Initial noise for a request about ``observation`` that brings none: the next draw of its episode's
-        stream (services/serving/noise.py) for ``checkpoint``, shaped as ``model`` takes it. A reload starts
-        the streams afresh, seeded by the new model's ``noise_seed``."""
+        stream (services/serving/noise.py) for ``checkpoint``, shaped as ``model`` takes it, times ``scale``. A
+        reload starts the streams afresh, seeded by the new model's ``noise_seed``."""
         with self._noise_lock:
             if self._noise is None or self._noise[0] != checkpoint:
                 self._noise = (checkpoint, EpisodeStreams(model.config.noise_seed))
             streams = self._noise[1]
-        return streams.normal(EpisodeRef.of(observation), model.noise_shape)
+        return scaled(streams.normal(EpisodeRef.of(observation), model.noise_shape), scale)
 
     def submit(self, item: Any) -> Any:
         started = time.perf_counter()
@@ -179,6 +196,7 @@ class ModelService(Service):
 
     def describe(self) -> dict[str, Any]:
         info: dict[str, Any] = {"kind": self.kind, "checkpoint": self.slot.checkpoint_id,
+                                "noise_scale": getattr(self.config, "noise_scale", 1.0),
                                 "reloads": self.slot.reloads, "mean_batch": round(self.batcher.mean_batch, 2),
                                 "model_latency": self.model_latency.summary()}
         if self.slot.checkpoint_id is not None:

@@ -82,7 +82,7 @@ def _eval_local(args: argparse.Namespace, seeds: list[int]) -> tuple[Evaluation,
 
     torch.set_num_threads(args.torch_threads)
     policy = load_checkpoint(args.checkpoint, kind="policy")
-    source = EpisodeNoise(policy)  # the noise a one-robot stack's policy server would draw
+    source = EpisodeNoise(policy, args.noise_scale)  # the noise a one-robot stack's policy server would draw
     env = Env(args.task, cameras=tuple(c for c in args.cameras.split(",") if c))
     robot = SimRobot("eval", env)
     outcomes = []
@@ -118,6 +118,9 @@ def eval_main(argv: list[str] | None = None) -> int:
                         help="actions executed per chunk (0: as skillshot improve runs --task, 8)")
     parser.add_argument("--torch-threads", type=int, default=1,
                         help="torch threads of the in-process policy (1: batch-1 inference gains nothing from more)")
+    parser.add_argument("--noise-scale", type=float, default=-1.0,
+                        help="std of the in-process policy's initial noise (-1: as skillshot improve runs --task; "
+                             "with --connect the policy server's own --noise-scale holds)")
     parser.add_argument("--episodes", type=int, default=0, help="N (0: the task's default, 30 Stack-3 / 20 else)")
     parser.add_argument("--seeds", type=_seed_list, help="explicit seeds instead of the evaluation range")
     parser.add_argument("--out", type=Path, help="also write eval.json and eval.md here")
@@ -127,10 +130,14 @@ def eval_main(argv: list[str] | None = None) -> int:
         parser.error("give exactly one of --checkpoint (in-process) or --connect (a running stack)")
     if args.n_exec < 0:
         parser.error(f"--n-exec must be >= 1 (0: the task's default), got {args.n_exec}")
-    from services.improve.config import SEED_BASE, task_default
+    if not (args.noise_scale == -1.0 or 0.0 <= args.noise_scale <= 1.0):
+        parser.error(f"--noise-scale must be in [0, 1] (-1: the task's default), got {args.noise_scale}")
+    from services.improve.config import SEED_BASE, task_default, task_noise_scale
 
     n = args.episodes or task_default(args.task, "eval_episodes")
     args.n_exec = args.n_exec or task_default(args.task, "policy_exec")
+    if args.noise_scale == -1.0:
+        args.noise_scale = task_noise_scale(args.task, "policy")
     seeds = args.seeds or list(range(SEED_BASE["eval"], SEED_BASE["eval"] + n))  # the scenes improve scores
     try:
         evaluation, label = (_eval_local if args.checkpoint else _eval_remote)(args, seeds)

@@ -13,13 +13,13 @@ import dataclasses
 from typing import Any
 
 from services.serving.chunks import check_against, observation_dict, request_noise, sample_chunks
-from services.serving.server import ModelServerConfig, ModelService
+from services.serving.server import ChunkServerConfig, ModelService
 from shared.messages import ActionChunk, Command, PolicyRequest, Reply
 from shared.service import option
 
 
 @dataclasses.dataclass(frozen=True)
-class SkillsConfig(ModelServerConfig):
+class SkillsConfig(ChunkServerConfig):
     """The skill library."""
 
     model: str = option("skills", "model name whose announcements trigger a hot reload")

@@ -182,3 +182,25 @@ def test_the_runs_requests_carry_its_loop_parameters(task):
     assert collect.args["seeds"] == cfg.seeds("collect", cfg.n_rollouts, 2) and collect.args["round"] == 2
     evaluation = evaluate_command(cfg)
     assert evaluation.args == {"seeds": cfg.seeds("eval", cfg.n_eval), "n_exec": 4}
+
+
+def test_the_chunk_servers_noise_scales_default_per_task_reach_the_stack_and_are_recorded():
+    from services.improve.cli import _stack_args
+    from services.improve.config import ImproveConfig
+    from services.policy.service import PolicyConfig
+    from services.skills.service import SkillsConfig
+    from shared.service import parse_config
+
+    stack3, drawer = _parse(["--task", "stack3"])[0], _parse(["--task", "drawer", "--skill-noise-scale", "0.5"])[0]
+    assert (stack3.n_policy_noise_scale, stack3.n_skill_noise_scale) == (0.3, 0.3)
+    assert (drawer.n_policy_noise_scale, drawer.n_skill_noise_scale) == (1.0, 0.5)
+    for cfg in (stack3, drawer):
+        args = _stack_args(cfg)
+        assert parse_config(PolicyConfig, args["policy"], "policy", env={}).noise_scale == cfg.n_policy_noise_scale
+        assert parse_config(SkillsConfig, args["skills"], "skills", env={}).noise_scale == cfg.n_skill_noise_scale
+    assert stack3.recorded()["policy_noise_scale"] == 0.3 and drawer.recorded()["skill_noise_scale"] == 0.5
+    assert ImproveConfig.from_recorded({"task": "stack3"}).n_policy_noise_scale == 1.0  # a run from before: as it ran
+    with pytest.raises(ValueError, match="policy_noise_scale must be in \\[0, 1\\]"):
+        ImproveConfig(task="stack3", policy_noise_scale=2.0)
+    with pytest.raises(ValueError, match="noise_scale must be in \\[0, 1\\], got -0.5"):
+        PolicyConfig(noise_scale=-0.5)

@@ -163,3 +163,22 @@ def test_a_run_on_a_running_stack_collects_on_every_robot_it_has_unless_told():
     assert on_connected_stack(ImproveConfig(task="drawer"), two).robot_ids == ("r0", "r1")
     assert on_connected_stack(ImproveConfig(task="stack3"), []).robot_ids == ("r0",)  # then refused by name
     assert on_connected_stack(ImproveConfig(task="stack3", robots=1), two).robot_ids == ("r0",)
+
+
+def test_a_run_refuses_a_stack_whose_chunk_servers_sample_at_another_noise_scale(processes, run_id, port, bus,
+                                                                                  tmp_path):
+    from services.improve.config import ImproveConfig
+    from services.improve.pipeline import Experiment, StackMismatch
+    from shared.ports import free_port
+
+    processes.service("services.policy", run_id, port, "--task", "stack3", "--noise-scale", "0.5")
+    processes.service("services.skills", run_id, free_port(), "--connect", f"tcp/127.0.0.1:{port}")
+    deadline = time.monotonic() + 30
+    while not {("policy", "0"), ("skills", "0")} <= set(bus.alive(0.5)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    experiment = Experiment(ImproveConfig(task="stack3", out=str(tmp_path)), bus, say=lambda _: None)
+    with pytest.raises(StackMismatch, match=r"policy server samples at noise_scale 0.5, this run at 0.3: restart it "
+                                            r"with --noise-scale 0.3, or run with --policy-noise-scale 0.5"):
+        experiment.check_sampling()
+    Experiment(ImproveConfig(task="stack3", out=str(tmp_path), policy_noise_scale=0.5), bus,
+               say=lambda _: None).check_sampling()  # the stack's own settings: accepted

@@ -109,6 +109,21 @@ def test_a_seeded_episodes_chunks_depend_on_its_seed_not_its_robot_or_history(pr
     assert not np.array_equal(other, first)
 
 
+def test_a_servers_noise_scale_sets_the_std_of_the_noise_it_draws_not_of_a_requests_own(processes, run_id, port,
+                                                                                         bus, checkpoints):
+    start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"], "--noise-scale", "0.3")
+    client = PolicyClient(bus, bus.keys.policy("stack3"))
+    assert client.wait_available(10)
+    local = load_checkpoint(checkpoints["policy"], kind="policy")
+    episode = {**observation(1), "robot_id": "r0", "episode": 0, "seed": 5}
+    np.testing.assert_allclose(client.sample(episode), EpisodeNoise(local, 0.3).sample(episode), atol=1e-5)
+    assert not np.allclose(EpisodeNoise(local, 0.3).sample(episode), EpisodeNoise(local).sample(episode), atol=1e-3)
+    noise = np.random.default_rng(0).standard_normal((HORIZON, 7)).astype(np.float32)
+    np.testing.assert_allclose(client.sample(episode, noise), local.sample(episode, noise), atol=1e-5)
+    info = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(Command(name="info")).data
+    assert info["noise_scale"] == 0.3
+
+
 def test_noise_of_the_wrong_shape_is_refused_by_name(processes, run_id, port, bus, checkpoints):
     start(processes, "services.policy", run_id, port, "--checkpoint", checkpoints["policy"])
     client = PolicyClient(bus, bus.keys.policy("stack3"))

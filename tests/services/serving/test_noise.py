@@ -1,8 +1,9 @@
 """Episode noise streams: an episode's draws depend on its seed and its own requests, nothing else."""
 
 import numpy as np
+import pytest
 
-from services.serving.noise import EpisodeRef, EpisodeStreams
+from services.serving.noise import EpisodeNoise, EpisodeRef, EpisodeStreams, scaled
 
 SHAPE = (16, 7)
 
@@ -51,3 +52,34 @@ def test_a_robot_without_seeds_keeps_one_stream_across_its_episodes():
     assert not np.array_equal(first, second)  # a new episode does not replay the last one's noise
     np.testing.assert_array_equal(first, EpisodeStreams(0).normal(EpisodeRef("real", episode=7), SHAPE))
     assert not np.array_equal(first, EpisodeStreams(0).normal(EpisodeRef("other"), SHAPE))
+
+
+def test_a_scaled_draw_is_the_draw_times_the_scale_and_the_draw_itself_at_one():
+    draw = EpisodeStreams(3).normal(EpisodeRef("r0", episode=0, seed=1), SHAPE)
+    assert scaled(draw, 1.0) is draw  # the default changes no bit of what a server sampled before
+    half = scaled(draw, 0.5)
+    assert half.dtype == np.float32
+    np.testing.assert_array_equal(half, draw * np.float32(0.5))
+    assert not scaled(draw, 0.0).any()
+
+
+class _Recorder:
+    """A stand-in model that returns the noise it was given."""
+
+    noise_shape = SHAPE
+
+    class config:  # noqa: N801 - what EpisodeNoise reads of a model's config
+        noise_seed = 3
+
+    def sample(self, obs, noise):
+        return noise
+
+
+def test_episode_noise_draws_the_servers_stream_at_its_scale_and_passes_given_noise_through():
+    obs = {"robot_id": "r0", "episode": 0, "seed": 1}
+    draw = EpisodeStreams(3).normal(EpisodeRef("r0", episode=0, seed=1), SHAPE)
+    np.testing.assert_array_equal(EpisodeNoise(_Recorder(), 0.3).sample(obs), draw * np.float32(0.3))
+    given = np.ones(SHAPE, np.float32)
+    np.testing.assert_array_equal(EpisodeNoise(_Recorder(), 0.3).sample(obs, given), given)
+    with pytest.raises(ValueError, match="noise scale"):
+        EpisodeNoise(_Recorder(), 1.5)
