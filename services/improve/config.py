@@ -37,11 +37,13 @@ TASK_DEFAULTS: dict[str, dict[str, int]] = {
 }
 # The chunk servers' sampling temperature (services.serving.server.ChunkServerConfig.noise_scale) per task and
 # model: the std of the initial noise of the policy's and the skills' chunks, in collection and evaluation alike.
-# Stack-3 (docs/results/README.md, "Sampling temperature"): the initial policies of three training seeds succeed
-# 0.10 / 0.23 / 0.23 at 1 and 0.30 / 0.33 / 0.43 at 0.3; the default loop on them, policy and skills both at 0.3,
-# went 0.33 -> 0.50, 0.33 -> 0.53, ... (plateaus +20 points) against +20 / +17 / +7 at 1; with the skills at 1 seed
-# 0 went 0.33 -> 0.47 (skill repair success 0.33-0.38 against 0.32-0.46).
-TASK_NOISE_SCALES: dict[str, dict[str, float]] = {"stack3": {"policy": 0.3, "skills": 0.3}}
+# Measured (docs/results/README.md, "Sampling temperature"; three training seeds each): the initial policies at 1 /
+# 0.3 succeed 0.10-0.23 / 0.30-0.43 on Stack-3 and 0.00 / 0.10-0.20 on Drawer. The default loop with the policy and
+# the skills at 0.3 plateaued at 0.50-0.53 on Stack-3 (0.30-0.37 at 1) and 0.35-0.80 on Drawer (0.35-0.60), its
+# first update 0.45 / 0.20 / 0.30 (0.15 / 0.10 / 0.30). With the skills left at 1, Stack-3 seed 0 plateaued at 0.47
+# (0.53 with both): a repair's executed actions carry the draw's scatter into the policy's data.
+TASK_NOISE_SCALES: dict[str, dict[str, float]] = {"stack3": {"policy": 0.3, "skills": 0.3},
+                                                  "drawer": {"policy": 0.3, "skills": 0.3}}
 
 
 def task_noise_scale(task: str, model: str) -> float:
@@ -146,10 +148,10 @@ class ImproveConfig:
     # (docs/results): an absolute-target policy does not learn from its retained repairs.
     policy_relative: bool = option(True, "task policy in the skills' representation (TCP-relative chunks and objects)")
     policy_noise_scale: float = option(-1.0, "std of the task policy's initial noise in every rollout and evaluation "
-                                             "(-1: the task's default, 0.3 on Stack-3, 1 elsewhere; 1: the "
+                                             "(-1: the task's default, 0.3 on Stack-3 and Drawer, 1 elsewhere; 1: the "
                                              "standard normal it was trained from; 0: deterministic)")
     skill_noise_scale: float = option(-1.0, "std of the skills' initial noise (-1: the task's default, 0.3 on "
-                                            "Stack-3, 1 elsewhere)")
+                                            "Stack-3 and Drawer, 1 elsewhere)")
     judge: str = option("sim-truth", "judge backend: sim-truth, openai or gemini")
     seed: int = option(0, "training seed (the data's seed ranges are fixed: SEED_BASE)")
     port: int = option(0, "router port of the stack this run starts (0: pick a free one)")

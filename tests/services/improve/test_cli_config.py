@@ -192,9 +192,11 @@ def test_the_chunk_servers_noise_scales_default_per_task_reach_the_stack_and_are
     from shared.service import parse_config
 
     stack3, drawer = _parse(["--task", "stack3"])[0], _parse(["--task", "drawer", "--skill-noise-scale", "0.5"])[0]
+    coffee = _parse(["--task", "coffee"])[0]  # a task without a measured scale samples as the model was trained
     assert (stack3.n_policy_noise_scale, stack3.n_skill_noise_scale) == (0.3, 0.3)
-    assert (drawer.n_policy_noise_scale, drawer.n_skill_noise_scale) == (1.0, 0.5)
-    for cfg in (stack3, drawer):
+    assert (drawer.n_policy_noise_scale, drawer.n_skill_noise_scale) == (0.3, 0.5)
+    assert (coffee.n_policy_noise_scale, coffee.n_skill_noise_scale) == (1.0, 1.0)
+    for cfg in (stack3, drawer, coffee):
         args = _stack_args(cfg)
         assert parse_config(PolicyConfig, args["policy"], "policy", env={}).noise_scale == cfg.n_policy_noise_scale
         assert parse_config(SkillsConfig, args["skills"], "skills", env={}).noise_scale == cfg.n_skill_noise_scale

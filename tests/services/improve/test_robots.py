@@ -180,5 +180,5 @@ def test_a_run_refuses_a_stack_whose_chunk_servers_sample_at_another_noise_scale
     with pytest.raises(StackMismatch, match=r"policy server samples at noise_scale 0.5, this run at 0.3: restart it "
                                             r"with --noise-scale 0.3, or run with --policy-noise-scale 0.5"):
         experiment.check_sampling()
-    Experiment(ImproveConfig(task="stack3", out=str(tmp_path), policy_noise_scale=0.5), bus,
+    Experiment(ImproveConfig(task="stack3", out=str(tmp_path), policy_noise_scale=0.5, skill_noise_scale=1.0), bus,
                say=lambda _: None).check_sampling()  # the stack's own settings: accepted
