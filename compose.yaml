@@ -57,6 +57,8 @@ services:
     environment:
       <<: *skillshot-env
       SKILLSHOT_CHECKPOINT: ${SKILLSHOT_POLICY_CHECKPOINT:-}
+      # the sampling temperature `skillshot improve --connect` runs Stack-3 and Drawer at (it refuses another)
+      SKILLSHOT_NOISE_SCALE: ${SKILLSHOT_NOISE_SCALE:-0.3}
     deploy:
       resources:
         reservations:
@@ -77,6 +79,7 @@ services:
     environment:
       <<: *skillshot-env
       SKILLSHOT_CHECKPOINT: ${SKILLSHOT_SKILLS_CHECKPOINT:-}
+      SKILLSHOT_NOISE_SCALE: ${SKILLSHOT_NOISE_SCALE:-0.3}
     deploy:
       resources:
         reservations:

@@ -64,3 +64,14 @@ def test_services_join_through_the_router_and_share_the_volumes(compose):
             e.split("=", 1) for e in service.environment)
         assert env["SKILLSHOT_CONNECT"] == "tcp/router:7447"
         assert "router" in (service.depends_on or {})
+
+
+def test_the_chunk_servers_sample_as_improve_runs_the_compose_task():
+    """`skillshot improve --connect` refuses a stack whose policy or skills server samples at another noise scale."""
+    from services.improve.config import task_noise_scale
+
+    spec = load({})
+    for service, model in (("policy", "policy"), ("skills", "skills")):
+        environment = spec.services[service].environment
+        scale = environment.get("SKILLSHOT_NOISE_SCALE") if isinstance(environment, dict) else None
+        assert scale is not None and float(scale) == task_noise_scale("stack3", model), (service, environment)
