@@ -46,8 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     sets["D_0"] = policy_windows([DataPart(state["phases"]["demos"]["path"])], 16, False)[0]
     rng = np.random.default_rng(0)
     drawn = {name: rng.choice(len(w), min(len(w), args.windows), replace=False) for name, w in sets.items() if len(w)}
-    recorded = (ImproveConfig.from_recorded(state["config"]) if "config" in state
-                else ImproveConfig.from_recorded({"task": "stack3"}))  # a run from before any was recorded: as it ran
+    recorded = ImproveConfig.from_recorded(state.get("config", {}))  # none recorded: the settings as they ran then
     n_exec, noise_scale = recorded.n_policy_exec, recorded.n_policy_noise_scale
     print(f"\n## Chunk error on retained repairs ({args.run_dir}; first {n_exec} actions, TCP position, cm)\n")
     print("| checkpoint | " + " | ".join(drawn) + " |")

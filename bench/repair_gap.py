@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                                           step - int(pending["step"])))
             pending["stage"] = None
 
-    noise_scale = ImproveConfig.from_recorded(state["config"]).n_policy_noise_scale if "config" in state else 1.0
+    noise_scale = ImproveConfig.from_recorded(state.get("config", {})).n_policy_noise_scale
     loop = local_loop(env, phases, params, on_event, policy_path=args.policy, skills_path=args.skills,
                       policy_noise_scale=noise_scale)
     statuses: dict[str, int] = defaultdict(int)

@@ -265,11 +265,15 @@ class ImproveConfig:
 
     @property
     def n_policy_noise_scale(self) -> float:
-        return task_noise_scale(self.task, "policy") if self.policy_noise_scale == -1.0 else self.policy_noise_scale
+        return self._noise_scale(self.policy_noise_scale, "policy")
 
     @property
     def n_skill_noise_scale(self) -> float:
-        return task_noise_scale(self.task, "skills") if self.skill_noise_scale == -1.0 else self.skill_noise_scale
+        return self._noise_scale(self.skill_noise_scale, "skills")
+
+    def _noise_scale(self, value: float, model: str) -> float:
+        """A noise-scale setting as it resolves: -1 is the task's default for ``model``."""
+        return task_noise_scale(self.task, model) if value == -1.0 else value
 
     @property
     def n_eval(self) -> int:
