@@ -104,7 +104,7 @@ class Stack:
             log_dir.mkdir(parents=True, exist_ok=True)
 
     def start(self, name: str, cmd: list[str], width: int, instance: str | None = None) -> Launched:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
+        env = {**dict(SERVICES[name].env), **os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
         process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                    env=env, start_new_session=True)
         child = Launched(name, instance or SERVICES[name].instance, process)

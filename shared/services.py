@@ -16,15 +16,23 @@ class ServiceEntry:
     args: tuple[str, ...] = ()  # extra flags the default stack passes (beyond run id / endpoints)
     gpu: bool = False  # wants a GPU reservation in compose.yaml
     instance: str = "0"  # instance name in the default stack
+    # SKILLSHOT_<FIELD> settings the default stack gives it, as compose.yaml's `${VAR:-default}`: the same
+    # variable set in the launching environment wins, and a flag wins over both.
+    env: tuple[tuple[str, str], ...] = ()
 
+
+# The default stack runs Stack-3, whose policy and skills `skillshot improve` samples at noise scale 0.3
+# (services.improve.config.TASK_NOISE_SCALES; a run with --connect refuses a stack sampling otherwise).
+CHUNK_SAMPLING = (("SKILLSHOT_NOISE_SCALE", "0.3"),)
 
 SERVICES: dict[str, ServiceEntry] = {
     "router": ServiceEntry("services.router", "Zenoh router: every other service connects to it"),
     "sim": ServiceEntry("services.sim", "simulated robot: observations, lock-step step/reset, privileged state",
                         args=("--task", "stack3"), instance="r0"),
     "policy": ServiceEntry("services.policy", "task policy server: observation -> action chunk (batched, hot reload)",
-                           args=("--task", "stack3"), gpu=True),
-    "skills": ServiceEntry("services.skills", "skill library server: one key per skill", gpu=True),
+                           args=("--task", "stack3"), gpu=True, env=CHUNK_SAMPLING),
+    "skills": ServiceEntry("services.skills", "skill library server: one key per skill", gpu=True,
+                           env=CHUNK_SAMPLING),
     "value": ServiceEntry("services.value", "value critic: V(observation, chunk) decides when to shoot",
                           args=("--task", "stack3"), gpu=True),
     "judge": ServiceEntry("services.judge", "judge: select the stage/skill to repair, verify repairs, check "

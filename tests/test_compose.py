@@ -67,7 +67,8 @@ def test_services_join_through_the_router_and_share_the_volumes(compose):
 
 
 def test_the_chunk_servers_sample_as_improve_runs_the_compose_task():
-    """`skillshot improve --connect` refuses a stack whose policy or skills server samples at another noise scale."""
+    """`skillshot improve --connect` refuses a stack whose policy or skills server samples at another noise scale;
+    compose.yaml and `skillshot up` start them at the same one."""
     from services.improve.config import task_noise_scale
 
     spec = load({})
@@ -75,3 +76,12 @@ def test_the_chunk_servers_sample_as_improve_runs_the_compose_task():
         environment = spec.services[service].environment
         scale = environment.get("SKILLSHOT_NOISE_SCALE") if isinstance(environment, dict) else None
         assert scale is not None and float(scale) == task_noise_scale("stack3", model), (service, environment)
+        assert dict(SERVICES[service].env)["SKILLSHOT_NOISE_SCALE"] == str(scale), service
+
+
+def test_compose_defaults_every_setting_the_launcher_gives_a_service():
+    spec = load({})
+    for name, entry in SERVICES.items():
+        environment = spec.services[name].environment or {}
+        for variable, value in entry.env:
+            assert str(environment.get(variable)) == value, (name, variable, environment)

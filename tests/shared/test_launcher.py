@@ -128,3 +128,26 @@ def test_status_until_missing_sees_a_killed_service_however_fast_it_returns(proc
     assert watcher.wait(timeout=30) == 0
     assert "missing: recorder/0" in processes.text(watcher)
     assert skillshot("status", "--until-missing", "1", "--run-id", run_id).returncode == 2  # needs --require
+
+
+def test_the_default_stacks_environment_gives_way_to_the_callers(tmp_path, monkeypatch):
+    """`skillshot up` starts the chunk servers at the sampling temperature a default run connects at, unless
+    the launching environment sets its own (as compose.yaml's `${SKILLSHOT_NOISE_SCALE:-0.3}`)."""
+    from shared.launcher import Stack
+
+    show = [sys.executable, "-c", "import os; print('scale', os.environ.get('SKILLSHOT_NOISE_SCALE'))"]
+
+    def started_with(name: str) -> str:
+        child = Stack(log_dir=tmp_path).start(name, show, width=8)
+        child.process.wait(timeout=30)
+        log = tmp_path / f"{name}.log"
+        deadline = time.monotonic() + 10
+        while "scale" not in (log.read_text() if log.exists() else "") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return log.read_text().split("scale", 1)[1].split()[0]
+
+    monkeypatch.delenv("SKILLSHOT_NOISE_SCALE", raising=False)
+    assert started_with("policy") == dict(SERVICES["policy"].env)["SKILLSHOT_NOISE_SCALE"] == "0.3"
+    assert started_with("value") == "None"
+    monkeypatch.setenv("SKILLSHOT_NOISE_SCALE", "1")
+    assert started_with("skills") == "1"
