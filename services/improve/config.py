@@ -73,7 +73,8 @@ SETTINGS_BEFORE_THEY_EXISTED: dict[str, Any] = {"per_skill": False, "skill_hold_
                                                    "policy_masked_proprio": [], "verify_every": 0,
                                                    "policy_exec": 8, "robots": 1,
                                                    "skill_object_inputs": False, "repair_weight": 1.0,
-                                                   "policy_noise_scale": 1.0, "skill_noise_scale": 1.0}
+                                                   "policy_noise_scale": 1.0, "skill_noise_scale": 1.0,
+                                                   "policy_hidden_dim": 256, "policy_layers": 3}
 # Seed ranges, disjoint by construction: evaluation never sees a demonstration or collection scene.
 SEED_BASE = {"demos": 0, "skill_demos": 100_000, "labelled": 200_000, "collect": 300_000, "eval": 900_000}
 
@@ -147,6 +148,11 @@ class ImproveConfig:
     # sin/cos). Drawer, default run: unaided 0.00 -> 0.35 over 4 rounds with it, 0.10 -> 0.20 without
     # (docs/results): an absolute-target policy does not learn from its retained repairs.
     policy_relative: bool = option(True, "task policy in the skills' representation (TCP-relative chunks and objects)")
+    # Stack-3 (400 demos, 8,000 steps, seed 0, noise scale 0.3, N = 30; docs/results/README.md "Stack-3: what the
+    # repairs add"): 3 x 256 initial 0.33, 4 x 512 0.47 in-process (0.43 on the run's two robots), but its loop
+    # 0.43 -> 0.47 -> 0.47 -> 0.47 -> 0.47 against the same updates on D_0 alone 0.40-0.43: 3 x 256 stays.
+    policy_hidden_dim: int = option(256, "width of the task policy's hidden layers (its flow head and state encoder)")
+    policy_layers: int = option(3, "hidden layers of the task policy's flow head")
     policy_noise_scale: float = option(-1.0, "std of the task policy's initial noise in every rollout and evaluation "
                                              "(-1: the task's default, 0.3 on Stack-3 and Drawer, 1 elsewhere; 1: the "
                                              "standard normal it was trained from; 0: deterministic)")
@@ -173,7 +179,7 @@ class ImproveConfig:
             raise ValueError(f"unknown task {self.task!r}; registered: {sorted(TASKS)}")
         check_segment(self.task, "task")
         for name in ("rounds", "skill_demos", "labelled_rollouts", "skill_steps",
-                     "value_steps", "finetune_steps", "batch_size", "threads"):
+                     "value_steps", "finetune_steps", "batch_size", "threads", "policy_hidden_dim", "policy_layers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.skill_object_inputs and not self.per_skill:
@@ -213,7 +219,8 @@ class ImproveConfig:
 
     def policy_model(self) -> dict[str, Any]:
         """Model-config fields of the task policy's training job (the trainer adds the data's dimensions)."""
-        model: dict[str, Any] = {"obs_mode": self.obs_mode}
+        model: dict[str, Any] = {"obs_mode": self.obs_mode, "hidden_dim": self.policy_hidden_dim,
+                                 "num_layers": self.policy_layers}
         if self.policy_masked_proprio:
             model["masked_proprio"] = list(self.policy_masked_proprio)
         return {**model, "relative_actions": True, "yaw_features": True} if self.policy_relative else model

@@ -40,8 +40,10 @@ def test_the_task_policy_model_follows_the_representation_setting():
     from services.improve.config import ImproveConfig
 
     relative = ImproveConfig(task="drawer").policy_model()
-    assert relative == {"obs_mode": "state", "relative_actions": True, "yaw_features": True}
-    assert ImproveConfig(task="drawer", policy_relative=False, obs_mode="rgb").policy_model() == {"obs_mode": "rgb"}
+    assert relative == {"obs_mode": "state", "hidden_dim": 256, "num_layers": 3, "relative_actions": True,
+                        "yaw_features": True}
+    absolute = ImproveConfig(task="drawer", policy_relative=False, obs_mode="rgb", policy_hidden_dim=512, policy_layers=4)
+    assert absolute.policy_model() == {"obs_mode": "rgb", "hidden_dim": 512, "num_layers": 4}
 
 
 @pytest.mark.parametrize("noise", [-0.01, 0.5, float("nan")])
