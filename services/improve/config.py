@@ -33,7 +33,8 @@ from shared.service import option
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000, "rollouts": 80, "verify_every": 4,
                "robots": 2},
-    "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4},
+    "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4, "policy_hidden_dim": 512,
+               "policy_layers": 4},
 }
 # The chunk servers' sampling temperature (services.serving.server.ChunkServerConfig.noise_scale) per task and
 # model: the std of the initial noise of the policy's and the skills' chunks, in collection and evaluation alike.
@@ -53,7 +54,8 @@ def task_noise_scale(task: str, model: str) -> float:
 
 # What a setting left at its "task's default" value means on a task TASK_DEFAULTS does not set it for.
 DEFAULTS_ELSEWHERE: dict[str, int] = {"demos": 10, "policy_steps": 3000, "rollouts": 20, "verify_every": 0,
-                                      "policy_exec": 8, "eval_episodes": 20, "robots": 1}
+                                      "policy_exec": 8, "eval_episodes": 20, "robots": 1, "policy_hidden_dim": 256,
+                                      "policy_layers": 3}
 
 
 def task_default(task: str, name: str) -> int:
@@ -148,11 +150,15 @@ class ImproveConfig:
     # sin/cos). Drawer, default run: unaided 0.00 -> 0.35 over 4 rounds with it, 0.10 -> 0.20 without
     # (docs/results): an absolute-target policy does not learn from its retained repairs.
     policy_relative: bool = option(True, "task policy in the skills' representation (TCP-relative chunks and objects)")
-    # Stack-3 (400 demos, 8,000 steps, seed 0, noise scale 0.3, N = 30; docs/results/README.md "Stack-3: what the
-    # repairs add"): 3 x 256 initial 0.33, 4 x 512 0.47 in-process (0.43 on the run's two robots), but its loop
-    # 0.43 -> 0.47 -> 0.47 -> 0.47 -> 0.47 against the same updates on D_0 alone 0.40-0.43: 3 x 256 stays.
-    policy_hidden_dim: int = option(256, "width of the task policy's hidden layers (its flow head and state encoder)")
-    policy_layers: int = option(3, "hidden layers of the task policy's flow head")
+    # Measured (docs/results/README.md, "Drawer: a wider task policy"; three training seeds, each pair from the same
+    # demos and skills): Drawer's first update 0.60 / 0.65 / 0.15 at 4 x 512 against 0.30 / 0.30 / 0.10 at 3 x 256,
+    # plateaus 0.60 / 0.90 / 0.40 against 0.45 / 0.45 / 0.40; the same updates on D_0 alone from the 4 x 512 policy
+    # 0.10 after one. Stack-3 (400 demos, seed 0): 4 x 512 starts higher (0.47 in-process against 0.33), but its loop
+    # stays at 0.47 (the same updates on D_0 alone 0.40-0.43) for twice the training time, so 3 x 256 there.
+    policy_hidden_dim: int = option(0, "width of the task policy's hidden layers, its flow head and state encoder "
+                                       "(0: the task's default, 512 on Drawer, 256 elsewhere)")
+    policy_layers: int = option(0, "hidden layers of the task policy's flow head (0: the task's default, 4 on "
+                                   "Drawer, 3 elsewhere)")
     policy_noise_scale: float = option(-1.0, "std of the task policy's initial noise in every rollout and evaluation "
                                              "(-1: the task's default, 0.3 on Stack-3 and Drawer, 1 elsewhere; 1: the "
                                              "standard normal it was trained from; 0: deterministic)")
@@ -179,7 +185,7 @@ class ImproveConfig:
             raise ValueError(f"unknown task {self.task!r}; registered: {sorted(TASKS)}")
         check_segment(self.task, "task")
         for name in ("rounds", "skill_demos", "labelled_rollouts", "skill_steps",
-                     "value_steps", "finetune_steps", "batch_size", "threads", "policy_hidden_dim", "policy_layers"):
+                     "value_steps", "finetune_steps", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.skill_object_inputs and not self.per_skill:
@@ -200,6 +206,8 @@ class ImproveConfig:
         if min(self.demos, self.eval_episodes, self.policy_steps, self.rollouts, self.policy_exec, self.robots) < 0:
             raise ValueError("demos, eval_episodes, policy_steps, rollouts, policy_exec and robots must be >= 0 "
                              "(0 = the task's default)")
+        if min(self.policy_hidden_dim, self.policy_layers) < 0:
+            raise ValueError("policy_hidden_dim and policy_layers must be >= 0 (0 = the task's default)")
         if self.n_policy_exec > CHUNK_HORIZON:
             raise ValueError(f"policy_exec must be at most a chunk's {CHUNK_HORIZON} actions, got {self.policy_exec}")
         from sim.spec import PROPRIO_NAMES
@@ -219,8 +227,8 @@ class ImproveConfig:
 
     def policy_model(self) -> dict[str, Any]:
         """Model-config fields of the task policy's training job (the trainer adds the data's dimensions)."""
-        model: dict[str, Any] = {"obs_mode": self.obs_mode, "hidden_dim": self.policy_hidden_dim,
-                                 "num_layers": self.policy_layers}
+        model: dict[str, Any] = {"obs_mode": self.obs_mode, "hidden_dim": self.n_policy_hidden_dim,
+                                 "num_layers": self.n_policy_layers}
         if self.policy_masked_proprio:
             model["masked_proprio"] = list(self.policy_masked_proprio)
         return {**model, "relative_actions": True, "yaw_features": True} if self.policy_relative else model
@@ -252,11 +260,20 @@ class ImproveConfig:
         return {**settings, "policy_steps": self.n_policy_steps, "rollouts": self.n_rollouts,  # lists: as state.json
                 "verify_every": self.n_verify_every, "policy_exec": self.n_policy_exec,  # gives them back
                 "robots": self.n_robots, "policy_noise_scale": self.n_policy_noise_scale,
-                "skill_noise_scale": self.n_skill_noise_scale}
+                "skill_noise_scale": self.n_skill_noise_scale, "policy_hidden_dim": self.n_policy_hidden_dim,
+                "policy_layers": self.n_policy_layers}
 
     @property
     def n_policy_steps(self) -> int:
         return self.policy_steps or self._task_default("policy_steps")
+
+    @property
+    def n_policy_hidden_dim(self) -> int:
+        return self.policy_hidden_dim or self._task_default("policy_hidden_dim")
+
+    @property
+    def n_policy_layers(self) -> int:
+        return self.policy_layers or self._task_default("policy_layers")
 
     @property
     def n_rollouts(self) -> int:

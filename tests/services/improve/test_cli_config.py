@@ -39,11 +39,24 @@ def test_help_explains_every_setting(capsys, monkeypatch):
 def test_the_task_policy_model_follows_the_representation_setting():
     from services.improve.config import ImproveConfig
 
-    relative = ImproveConfig(task="drawer").policy_model()
+    relative = ImproveConfig(task="stack3").policy_model()
     assert relative == {"obs_mode": "state", "hidden_dim": 256, "num_layers": 3, "relative_actions": True,
                         "yaw_features": True}
-    absolute = ImproveConfig(task="drawer", policy_relative=False, obs_mode="rgb", policy_hidden_dim=512, policy_layers=4)
-    assert absolute.policy_model() == {"obs_mode": "rgb", "hidden_dim": 512, "num_layers": 4}
+    absolute = ImproveConfig(task="stack3", policy_relative=False, obs_mode="rgb", policy_hidden_dim=128, policy_layers=2)
+    assert absolute.policy_model() == {"obs_mode": "rgb", "hidden_dim": 128, "num_layers": 2}
+
+
+def test_the_task_policys_size_is_the_tasks_unless_told():
+    from services.improve.config import ImproveConfig
+
+    drawer = ImproveConfig(task="drawer")
+    assert (drawer.policy_model()["hidden_dim"], drawer.policy_model()["num_layers"]) == (512, 4)
+    assert (drawer.recorded()["policy_hidden_dim"], drawer.recorded()["policy_layers"]) == (512, 4)  # as resolved
+    assert _parse(["--task", "drawer", "--policy-hidden-dim", "256"])[0].policy_model()["hidden_dim"] == 256
+    before = ImproveConfig.from_recorded({"task": "drawer"})  # a run recorded before the setting existed
+    assert (before.n_policy_hidden_dim, before.n_policy_layers) == (256, 3)
+    with pytest.raises(ValueError, match="policy_hidden_dim and policy_layers must be >= 0"):
+        ImproveConfig(task="drawer", policy_layers=-1)
 
 
 @pytest.mark.parametrize("noise", [-0.01, 0.5, float("nan")])
