@@ -29,9 +29,12 @@ from shared.service import option
 # training seeds' initial models (docs/results/README.md, "Stack-3: Drawer's loop"): plateau 0.31 and mean of
 # the last three evaluations 0.25 on average, against 0.26 / 0.21 for 20 and the paper's rule from the same
 # models; +23 to +27 points in two of six. On one robot a run took 20.0-22.6 min here, past the issue's 20; on
-# two robots side by side 13.6-16.1 min, so Stack-3 collects on two.
+# two robots side by side 13.6-16.1 min, so Stack-3 collects on two. On a faster machine (7.7-8.3 min a run) Stack-3
+# collects 320 per round: three training seeds' paired runs (docs/results/README.md, "Stack-3: 320 rollouts a
+# round") plateaued at 0.53 / 0.57 / 0.60 against 0.57 / 0.43 / 0.47 from 80, progress ahead on every seed, and
+# rounds 2-3 averaged 0.51 against 0.39 for the same updates on D_0 alone (80: 0.42); ~14 min from nothing.
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
-    "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000, "rollouts": 80, "verify_every": 4,
+    "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000, "rollouts": 320, "verify_every": 4,
                "robots": 2},
     "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4, "policy_hidden_dim": 512,
                "policy_layers": 4},
@@ -104,7 +107,7 @@ class ImproveConfig:
     # finished its lift (services/learning/README.md).
     skill_hold_steps: int = option(24, "steps of the expert recorded after a skill demo's stage is done")
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
-    rollouts: int = option(0, "shooting rollouts per round (0: the task's default, 80 on Stack-3 and Drawer, 20 "
+    rollouts: int = option(0, "shooting rollouts per round (0: the task's default, 320 on Stack-3, 80 on Drawer, 20 "
                                   "elsewhere)")
     # Drawer, 3 seeds x 4 rounds of 20 rollouts paired against 0: 8 gave progress 0.34 against 0.20 and success
     # 0.13 against 0.03; Stack-3: no clear change, more rollouts discarded (docs/results/README.md).
