@@ -33,10 +33,12 @@ from shared.service import option
 # collects 320 per round: three training seeds' paired runs (docs/results/README.md, "Stack-3: 320 rollouts a
 # round") plateaued at 0.53 / 0.57 / 0.60 against 0.57 / 0.43 / 0.47 from 80, progress ahead on every seed, and
 # rounds 2-3 averaged 0.51 against 0.39 for the same updates on D_0 alone (80: 0.42); ~14 min from nothing.
+# Drawer the same way collects 240: three seeds' first updates 0.65 / 0.90 / 0.10 against 0.60 / 0.65 / 0.15 from
+# 80, plateaus 0.70 / 0.95 / 0.65 against 0.60 / 0.90 / 0.40 (docs/results/README.md, "Drawer: 240 rollouts").
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000, "rollouts": 320, "verify_every": 4,
                "robots": 2},
-    "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 80, "verify_every": 4, "policy_hidden_dim": 512,
+    "drawer": {"demos": 10, "eval_episodes": 20, "rollouts": 240, "verify_every": 4, "policy_hidden_dim": 512,
                "policy_layers": 4},
 }
 # The chunk servers' sampling temperature (services.serving.server.ChunkServerConfig.noise_scale) per task and
@@ -107,7 +109,7 @@ class ImproveConfig:
     # finished its lift (services/learning/README.md).
     skill_hold_steps: int = option(24, "steps of the expert recorded after a skill demo's stage is done")
     labelled_rollouts: int = option(30, "initial-policy rollouts labelled from sim ground truth for the value model")
-    rollouts: int = option(0, "shooting rollouts per round (0: the task's default, 320 on Stack-3, 80 on Drawer, 20 "
+    rollouts: int = option(0, "shooting rollouts per round (0: the task's default, 320 on Stack-3, 240 on Drawer, 20 "
                                   "elsewhere)")
     # Drawer, 3 seeds x 4 rounds of 20 rollouts paired against 0: 8 gave progress 0.34 against 0.20 and success
     # 0.13 against 0.03; Stack-3: no clear change, more rollouts discarded (docs/results/README.md).

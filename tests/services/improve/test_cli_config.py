@@ -144,7 +144,7 @@ def test_the_shooter_started_by_improve_runs_the_loop_the_run_records(argv):
 
 
 @pytest.mark.parametrize(("argv", "rollouts", "verify_every", "policy_exec"), [
-    (["--task", "drawer"], 80, 4, 8),  # Drawer's measured loop
+    (["--task", "drawer"], 240, 4, 8),  # Drawer's measured loop
     (["--task", "stack3"], 320, 4, 8),  # Drawer's loop, on two robots, four times the rollouts
     (["--task", "drawer", "--verify-every", "0", "--rollouts", "21", "--policy-exec", "4"], 21, 0, 4),  # flags win
     (["--task", "coffee", "--verify-every", "4", "--policy-exec", "2"], 20, 4, 2),

@@ -56,7 +56,7 @@ def test_a_drawer_run_from_before_its_loop_defaults_resumes_only_with_the_old_on
     old = {**settings(tmp_path), "rollouts": 20}
     del old["verify_every"]  # recorded before the setting existed: it ran by the paper's rule
     (tmp_path / "state.json").write_text(json.dumps({"phases": {}, "rounds": [], "config": old}))
-    with pytest.raises(SettingsMismatch, match=r"rollouts 20 -> 80.*verify_every 0 -> 4"):
+    with pytest.raises(SettingsMismatch, match=r"rollouts 20 -> 240.*verify_every 0 -> 4"):
         State(tmp_path / "state.json").adopt(settings(tmp_path))
     State(tmp_path / "state.json").adopt(settings(tmp_path, rollouts=20, verify_every=0))
 
