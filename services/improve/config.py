@@ -30,11 +30,12 @@ from shared.service import option
 # the last three evaluations 0.25 on average, against 0.26 / 0.21 for 20 and the paper's rule from the same
 # models; +23 to +27 points in two of six. On one robot a run took 20.0-22.6 min here, past the issue's 20; on
 # two robots side by side 13.6-16.1 min, so Stack-3 collects on two. On a faster machine (7.7-8.3 min a run) Stack-3
-# collects 320 per round: three training seeds' paired runs (docs/results/README.md, "Stack-3: 320 rollouts a
+# collects 320 per round: three training seeds' paired runs (docs/results/README.md, "Stack-3: 320 shooting rollouts a
 # round") plateaued at 0.53 / 0.57 / 0.60 against 0.57 / 0.43 / 0.47 from 80, progress ahead on every seed, and
 # rounds 2-3 averaged 0.51 against 0.39 for the same updates on D_0 alone (80: 0.42); ~14 min from nothing.
 # Drawer the same way collects 240: three seeds' first updates 0.65 / 0.90 / 0.10 against 0.60 / 0.65 / 0.15 from
-# 80, plateaus 0.70 / 0.95 / 0.65 against 0.60 / 0.90 / 0.40 (docs/results/README.md, "Drawer: 240 rollouts").
+# 80, plateaus 0.70 / 0.95 / 0.65 against 0.60 / 0.90 / 0.40 (docs/results/README.md, "Drawer: 240 shooting
+# rollouts a round").
 TASK_DEFAULTS: dict[str, dict[str, int]] = {
     "stack3": {"demos": 400, "eval_episodes": 30, "policy_steps": 8_000, "rollouts": 320, "verify_every": 4,
                "robots": 2},
