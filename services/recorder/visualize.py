@@ -49,8 +49,8 @@ def _time_columns(frames: np.ndarray, fps: int, index: np.ndarray) -> list[rr.Ti
 
 def _send_series(rec: rr.RecordingStream, entity: str, values: np.ndarray, frames: np.ndarray, fps: int,
                  index: np.ndarray) -> None:
-    """One entity's whole series in one call (a Stack-3 episode of ~300 ticks: 6 ms of the recorder's CPU
-    against 71 ms logged tick by tick)."""
+    """One entity's whole series in one call (a Stack-3 episode of ~200 ticks, idle machine: 3 ms of the
+    recorder's CPU against 28 ms logged tick by tick). Series carry no ``log_time`` timeline (wall clock)."""
     if not len(frames):
         return
     values = np.asarray(values, np.float64).reshape(len(frames), -1)
@@ -109,7 +109,7 @@ def log_episode(rec: rr.RecordingStream, reader: DatasetReader, episode: int, *,
             texts.append((t, "events", f"repair segment {segments[t]} ({controller}) starts: {verdict}", "WARN"))
     for event in meta.get("failure_events") or []:
         at = next((event[k] for k in _EVENT_TIME_KEYS if isinstance(event, dict) and k in event), length - 1)
-        texts.append((min(int(at), length - 1), "events", f"failure event: {json.dumps(event, default=str)}", "ERROR"))
+        texts.append((max(0, min(int(at), length - 1)), "events", f"failure event: {json.dumps(event, default=str)}", "ERROR"))
     success = meta.get("success")
     texts.append((length - 1, "events", f"outcome: success={success} progress={meta.get('progress')}",
                   "INFO" if success else "WARN"))

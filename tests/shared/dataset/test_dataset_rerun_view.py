@@ -55,6 +55,7 @@ def test_view_series_hold_the_stored_values_on_the_dataset_timelines(tmp_path):
     episode = DatasetReader(root).load_episode(1, images=False)
     action = _columns(out, "/episodes/0/000001/action")
     assert action["frame_index"] == list(range(8)) and action["index"] == list(range(5, 13))
+    assert [t.total_seconds() for t in action["time"]] == [t / 10 for t in range(8)]  # fps 10
     np.testing.assert_allclose(np.array(action["Scalars:scalars"]), episode["action"])
     state = _columns(out, "/episodes/0/000001/state/state")
     np.testing.assert_allclose(np.array(state["Scalars:scalars"]), episode["observation.state"])
