@@ -71,9 +71,8 @@ def log_episode(rec: rr.RecordingStream, reader: DatasetReader, episode: int, *,
     length = int(meta["length"])
     frames = np.arange(length, dtype=np.int64)
     index = np.asarray(data["index"], np.int64)
-    first_index = int(meta["dataset_from_index"])
     rec.reset_time()  # no timeline value of the previous episode carries over
-    set_frame_time(rec, 0, fps, first_index)
+    set_frame_time(rec, 0, fps, int(meta["dataset_from_index"]))
     info = {k: meta.get(k) for k in ("task", "kind", "round", "success", "progress", "policy_checkpoint",
                                      "judge_verdict", "meta", "length", "source", "episode_index")}
     rec.log(f"{path}/info", rr.TextDocument(f"```json\n{json.dumps(info, indent=2, default=str)}\n```",
@@ -117,7 +116,7 @@ def log_episode(rec: rr.RecordingStream, reader: DatasetReader, episode: int, *,
         texts.append((length - 1, "events", f"judge verdict: {json.dumps(meta['judge_verdict'], default=str)}",
                       "INFO"))
     for t, entity, text, level in texts:
-        set_frame_time(rec, t, fps, first_index + t)
+        set_frame_time(rec, t, fps, int(index[t]))
         rec.log(f"{path}/{entity}", rr.TextLog(text, level=level))
     return path
 
