@@ -4,7 +4,13 @@ Reports the frame rate the writer sustains (add_frame + commit, as fast as it ca
 episode end to committed (commit_episode, including fsyncs), and bytes on disk per frame, against
 the issue's targets: >= 20x a 10 Hz control rate (200 frames/s) and <= 0.5 s per 30 s episode.
 
-    python bench/recorder.py [--episodes 5] [--frames 300] [--lossless] [--dir DIR]
+    python bench/recorder.py [--episodes 5] [--frames 300] [--lossless] [--dir DIR] [--scaling 1000]
+
+``--scaling N`` also commits N short episodes into one dataset twice, side by side: with the episodes
+table in files of ``EPISODES_PER_FILE`` rows (the layout) and in one file (the layout before, every
+commit rewriting every row). It reports a commit's cost and the recorder's per-commit read-back
+(``DatasetReader.refresh`` against a new reader) early and late in the dataset: the ratio late / early
+is what the layout is judged by (~1: a commit's cost does not grow with the dataset).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.dataset import DatasetReader, DatasetWriter
+from shared.dataset import layout as L
 from shared.dataset.validate import validate
 
 FPS = 10
@@ -83,6 +90,60 @@ def run(root: Path, episodes: int, frames: int, lossless: bool) -> dict[str, flo
     }
 
 
+SCALING_FEATURES = {k: v for k, v in FEATURES.items() if v["dtype"] != "video"}
+SCALING_FRAMES = 20
+SCALING_WINDOW = 50  # commits averaged at each end
+
+
+def scaling_run(root: Path, episodes: int, per_file: int) -> dict[str, float]:
+    """Commit ``episodes`` short camera-less episodes with ``per_file`` rows an episodes file: median
+    commit and read-back seconds over the first and the last ``SCALING_WINDOW`` episodes."""
+    rng = np.random.default_rng(0)
+    frame = {"observation.state": rng.standard_normal(8).astype(np.float32),
+             "observation.environment_state": rng.standard_normal(10).astype(np.float32),
+             "action": rng.standard_normal(7).astype(np.float32)}
+    saved, L.EPISODES_PER_FILE = L.EPISODES_PER_FILE, per_file
+    try:
+        writer = DatasetWriter.create(root, fps=FPS, features=SCALING_FEATURES, robot_type="floating_gripper")
+        reader = DatasetReader(root)
+        commit_s, reopen_s, refresh_s = [], [], []
+        for ep in range(episodes):
+            writer.begin_episode(task="put the cube in the bowl", kind="shooting")
+            for _ in range(SCALING_FRAMES):
+                writer.add_frame(frame)
+            start = time.perf_counter()
+            writer.commit_episode(outcome={"success": True, "progress": 1.0, "failure_events": []}, round=0)
+            commit_s.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            reader.refresh()
+            refresh_s.append(time.perf_counter() - start)
+            if ep < SCALING_WINDOW or ep >= episodes - SCALING_WINDOW:
+                start = time.perf_counter()
+                DatasetReader(root)
+                reopen_s.append(time.perf_counter() - start)
+        writer.close()
+    finally:
+        L.EPISODES_PER_FILE = saved
+    if reader.num_episodes != episodes or not validate(root).ok:
+        raise SystemExit(f"scaling dataset {root} is not what was written")
+    early, late = slice(0, SCALING_WINDOW), slice(-SCALING_WINDOW, None)
+    return {"commit_early": statistics.median(commit_s[early]), "commit_late": statistics.median(commit_s[late]),
+            "reopen_early": statistics.median(reopen_s[early]), "reopen_late": statistics.median(reopen_s[late]),
+            "refresh_early": statistics.median(refresh_s[early]),
+            "refresh_late": statistics.median(refresh_s[late])}
+
+
+def scaling_table(split: dict[str, float], one_file: dict[str, float], episodes: int) -> str:
+    lines = [f"| per commit (median of {SCALING_WINDOW}) | episodes 1-{SCALING_WINDOW} ms | "
+             f"episodes {episodes - SCALING_WINDOW + 1}-{episodes} ms | late / early |", "|---|---:|---:|---:|"]
+    rows = [(f"commit, episodes table in files of {L.EPISODES_PER_FILE}", split["commit_early"], split["commit_late"]),
+            ("commit, episodes table in one file (before)", one_file["commit_early"], one_file["commit_late"]),
+            ("recorder read-back: DatasetReader.refresh", split["refresh_early"], split["refresh_late"]),
+            ("recorder read-back: a new DatasetReader (before)", split["reopen_early"], split["reopen_late"])]
+    lines += [f"| {name} | {early * 1e3:.2f} | {late * 1e3:.2f} | {late / early:.2f} |" for name, early, late in rows]
+    return "\n".join(lines)
+
+
 def table(r: dict[str, float], frames: int) -> str:
     rows = [
         ("writer sustained frames/s (add + commit)", f"{r['sustained_fps']:.0f}", f">= {TARGET_FPS}",
@@ -105,7 +166,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--lossless", action="store_true", help="bit-exact cameras (libx264rgb qp 0)")
     parser.add_argument("--dir", type=Path, help="where to write (default: a temporary directory)")
+    parser.add_argument("--scaling", type=int, default=0, metavar="N",
+                        help=f"also time commits early and late in a dataset of N short episodes (>= {2 * SCALING_WINDOW})")
     args = parser.parse_args(argv)
+    if args.scaling and args.scaling < 2 * SCALING_WINDOW:
+        parser.error(f"--scaling needs at least {2 * SCALING_WINDOW} episodes")
     with tempfile.TemporaryDirectory(prefix="skillshot-bench-") as tmp:
         root = args.dir or Path(tmp) / "dataset"
         results = run(root, args.episodes, args.frames, args.lossless)
@@ -113,6 +178,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"recorder writer benchmark: {args.episodes} episodes x {args.frames} frames at {FPS} Hz, "
           f"2 cameras {SIZE}x{SIZE}, {mode}\n")
     print(table(results, args.frames))
+    if args.scaling:
+        with tempfile.TemporaryDirectory(prefix="skillshot-bench-") as tmp:
+            split = scaling_run(Path(tmp) / "split", args.scaling, L.EPISODES_PER_FILE)
+            one_file = scaling_run(Path(tmp) / "one-file", args.scaling, args.scaling + 1)
+        print(f"\ndataset scaling: {args.scaling} episodes x {SCALING_FRAMES} frames, no cameras\n")
+        print(scaling_table(split, one_file, args.scaling))
     ok = results["sustained_fps"] >= TARGET_FPS and results["commit_max_s"] <= TARGET_COMMIT_S
     return 0 if ok else 1
 

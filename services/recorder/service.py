@@ -50,6 +50,7 @@ class Recorder:
         self.writers: dict[tuple[str, str], DatasetWriter] = {}
         self.assemblers: dict[str, EpisodeAssembler] = {}
         self._recordings: dict[tuple[str, str], Any] = {}
+        self._readers: dict[tuple[str, str], Any] = {}  # DatasetReader per dataset, refreshed at each commit
         self._robot_dataset: dict[str, tuple[str, str]] = {}
 
     def assembler(self, robot_id: str) -> EpisodeAssembler:
@@ -103,7 +104,11 @@ class Recorder:
             else:
                 rec.connect_grpc(self.rerun_url)
             self._recordings[key] = rec
-        reader = DatasetReader(self.root / key[0] / key[1])
+        if key in self._readers:
+            self._readers[key].refresh()
+        else:
+            self._readers[key] = DatasetReader(self.root / key[0] / key[1])
+        reader = self._readers[key]
         log_episode(self._recordings[key], reader, reader.num_episodes - 1)
 
     def listing(self) -> dict[str, Any]:

@@ -4,7 +4,7 @@ Layout (LeRobot ``codebase_version`` "v3.0")::
 
     meta/info.json                               fps, features, totals, path templates  (commit point)
     meta/tasks.parquet                           task string (index) -> task_index
-    meta/episodes/chunk-000/file-000.parquet     one row per committed episode
+    meta/episodes/chunk-CCC/file-FFF.parquet     one row per committed episode, EPISODES_PER_FILE a file
     meta/stats.json                              per-feature mean/std/min/max/count
     data/chunk-CCC/file-FFF.parquet              per-frame columns
     videos/<camera>/chunk-CCC/file-FFF.mp4       one stream per camera
@@ -12,7 +12,9 @@ Layout (LeRobot ``codebase_version`` "v3.0")::
 skillshot writes **one episode per data file and per video file** (file index = episode index modulo
 ``chunks_size``, chunk index = episode index // ``chunks_size``). LeRobot v3 readers accept any number
 of files per chunk; this keeps a commit O(one episode) and means no committed byte is ever rewritten
-(crash safety), at the price of more, smaller files.
+(crash safety), at the price of more, smaller files. The episodes table is split the same way, in files
+of ``EPISODES_PER_FILE`` rows (LeRobot splits it by size; its readers take every file): a commit rewrites
+only the newest file, so a dataset's thousandth episode costs what its first did.
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ VIDEO_FILES_SIZE_IN_MB = 500
 INFO_PATH = "meta/info.json"
 STATS_PATH = "meta/stats.json"
 TASKS_PATH = "meta/tasks.parquet"
-EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
+EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+EPISODES_GLOB = "meta/episodes/chunk-*/file-*.parquet"
+EPISODES_PER_FILE = 100  # rows of one episodes file: a commit rewrites at most this many
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 STAGING_DIR = ".staging"  # hidden: LeRobot's globs (data/*/*.parquet, meta/episodes/*/*) never see it
@@ -84,6 +88,16 @@ class DatasetError(Exception):
 def chunk_and_file(episode_index: int, chunks_size: int) -> tuple[int, int]:
     """(chunk_index, file_index) holding ``episode_index`` under the one-episode-per-file layout."""
     return episode_index // chunks_size, episode_index % chunks_size
+
+
+def episodes_relpath(chunk_index: int, file_index: int) -> str:
+    return EPISODES_PATH.format(chunk_index=chunk_index, file_index=file_index)
+
+
+def next_episodes_file(location: tuple[int, int], chunks_size: int) -> tuple[int, int]:
+    """The (chunk_index, file_index) of the episodes file after the one at ``location``."""
+    chunk, file = location
+    return (chunk + 1, 0) if file + 1 >= chunks_size else (chunk, file + 1)
 
 
 def data_relpath(episode_index: int, chunks_size: int) -> str:

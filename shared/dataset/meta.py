@@ -1,4 +1,4 @@
-"""Reading and writing the parquet metadata: meta/tasks.parquet and meta/episodes/…/file-000.parquet.
+"""Reading and writing the parquet metadata: meta/tasks.parquet and meta/episodes/chunk-*/file-*.parquet.
 
 Both are written with pyarrow only (no pandas), with the ``pandas`` schema metadata LeRobot's
 ``pd.read_parquet`` needs to restore tasks.parquet's index (the task string).
@@ -17,11 +17,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from shared.dataset.layout import (
-    EPISODES_PATH,
+    EPISODES_GLOB,
     JSON_EPISODE_COLUMNS,
     TASKS_PATH,
     DatasetError,
     atomic_write_bytes,
+    episodes_relpath,
     video_keys,
 )
 from shared.dataset.stats import STAT_NAMES, Stats
@@ -112,22 +113,53 @@ def episodes_schema(features: dict[str, dict[str, Any]]) -> pa.Schema:
     return pa.schema(fields)
 
 
-def write_episodes(root: Path, rows: list[dict[str, Any]], features: dict[str, dict[str, Any]]) -> None:
-    """Atomically replace the episodes table with ``rows`` (storage form: JSON columns as strings)."""
+def write_episodes(root: Path, rows: list[dict[str, Any]], features: dict[str, dict[str, Any]],
+                   location: tuple[int, int] = (0, 0)) -> None:
+    """Atomically replace the episodes file at ``location`` (chunk_index, file_index) with ``rows``
+    (storage form: JSON columns as strings)."""
     table = pa.Table.from_pylist(rows, schema=episodes_schema(features))
-    atomic_write_bytes(root / EPISODES_PATH, table_bytes(table))
+    atomic_write_bytes(root / episodes_relpath(*location), table_bytes(table))
 
 
-def read_episode_rows(root: Path) -> list[dict[str, Any]]:
-    """Rows of the episodes table in storage form, sorted by episode_index (may include uncommitted)."""
-    path = root / EPISODES_PATH
-    if not path.exists():
-        return []
-    table = read_parquet(path)
-    for required in ("episode_index", "length", "dataset_from_index", "dataset_to_index"):
-        if required not in table.column_names:
-            raise DatasetError(f"{path}: missing column {required!r}")
-    return sorted(table.to_pylist(), key=lambda r: r["episode_index"])
+def episodes_files(root: Path) -> list[tuple[tuple[int, int], Path]]:
+    """The episodes files of ``root`` as ((chunk_index, file_index), path), in that order."""
+    found = []
+    for path in root.glob(EPISODES_GLOB):
+        try:
+            location = (int(path.parent.name.split("-", 1)[1]), int(path.stem.split("-", 1)[1]))
+        except ValueError:
+            raise DatasetError(f"{path}: not an episodes file name (chunk-CCC/file-FFF.parquet)") from None
+        found.append((location, path))
+    return sorted(found)
+
+
+def read_episode_rows(root: Path, start: tuple[int, int] = (0, 0)) -> list[dict[str, Any]]:
+    """Rows of the episodes files at or after ``start`` (chunk_index, file_index), in storage form, sorted
+    by episode_index (may include uncommitted). Every row names the file it is in."""
+    rows: list[dict[str, Any]] = []
+    for location, path in episodes_files(root):
+        if location < start:
+            continue
+        table = read_parquet(path)
+        for required in ("episode_index", "length", "dataset_from_index", "dataset_to_index"):
+            if required not in table.column_names:
+                raise DatasetError(f"{path}: missing column {required!r}")
+        for row in table.to_pylist():
+            named = (row.get("meta/episodes/chunk_index", location[0]), row.get("meta/episodes/file_index", location[1]))
+            if named != location:
+                raise DatasetError(f"{path}: episode {row['episode_index']} names episodes file {named}, "
+                                   f"it is in {location}")
+            rows.append(row)
+    rows.sort(key=lambda r: r["episode_index"])
+    for before, after in zip(rows, rows[1:], strict=False):
+        if before["episode_index"] == after["episode_index"]:
+            raise DatasetError(f"{root / 'meta/episodes'}: episode {after['episode_index']} has two rows")
+    return rows
+
+
+def episodes_location(row: dict[str, Any]) -> tuple[int, int]:
+    """The (chunk_index, file_index) of the episodes file holding ``row``."""
+    return int(row["meta/episodes/chunk_index"]), int(row["meta/episodes/file_index"])
 
 
 def episode_stats(row: dict[str, Any], features: dict[str, dict[str, Any]]) -> Stats:

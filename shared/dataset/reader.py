@@ -16,7 +16,14 @@ import pyarrow as pa
 
 from shared.dataset import layout as L
 from shared.dataset.layout import DatasetError
-from shared.dataset.meta import episode_public, episode_stats, read_episode_rows, read_parquet, read_tasks
+from shared.dataset.meta import (
+    episode_public,
+    episode_stats,
+    episodes_location,
+    read_episode_rows,
+    read_parquet,
+    read_tasks,
+)
 from shared.dataset.stats import Stats, aggregate, from_stats_json, to_stats_json
 from shared.dataset.video import decode_video
 from shared.dataset.windows import WindowDataset, WindowFilters
@@ -29,19 +36,35 @@ class _Source:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
-        self.info = L.load_json(self.root / L.INFO_PATH)
-        for key in ("codebase_version", "fps", "features", "total_episodes", "total_frames", "chunks_size"):
-            if key not in self.info:
-                raise DatasetError(f"{self.root / L.INFO_PATH}: missing key {key!r}")
-        if self.info["codebase_version"] != L.CODEBASE_VERSION:
-            raise DatasetError(f"{self.root / L.INFO_PATH}: codebase_version {self.info['codebase_version']!r}, "
-                               f"expected {L.CODEBASE_VERSION!r}")
-        committed = int(self.info["total_episodes"])
-        self.rows = [r for r in read_episode_rows(self.root) if r["episode_index"] < committed]
-        if [r["episode_index"] for r in self.rows] != list(range(committed)):
-            raise DatasetError(f"{self.root / L.EPISODES_PATH}: rows for episodes 0..{committed - 1} are not all present")
-        self.tasks = read_tasks(self.root)
+        self.info: dict[str, Any] = {}
+        self.rows: list[dict[str, Any]] = []
+        self.tasks: list[str] = []
         self._stats: Stats | None = None
+        self.refresh()
+
+    def refresh(self) -> list[dict[str, Any]]:
+        """Take in the episodes committed since this source was read; returns their rows. Reads the
+        episodes files from the one holding the last known row on: a commit costs one file, not all."""
+        info = L.load_json(self.root / L.INFO_PATH)
+        for key in ("codebase_version", "fps", "features", "total_episodes", "total_frames", "chunks_size"):
+            if key not in info:
+                raise DatasetError(f"{self.root / L.INFO_PATH}: missing key {key!r}")
+        if info["codebase_version"] != L.CODEBASE_VERSION:
+            raise DatasetError(f"{self.root / L.INFO_PATH}: codebase_version {info['codebase_version']!r}, "
+                               f"expected {L.CODEBASE_VERSION!r}")
+        committed = int(info["total_episodes"])
+        start = episodes_location(self.rows[-1]) if self.rows else (0, 0)
+        known = len(self.rows)
+        rows = [r for r in read_episode_rows(self.root, start) if known <= r["episode_index"] < committed]
+        if [r["episode_index"] for r in rows] != list(range(known, committed)):
+            raise DatasetError(f"{self.root / 'meta/episodes'}: rows for episodes {known}..{committed - 1} "
+                               "are not all present")
+        if int(info.get("total_tasks", -1)) != len(self.tasks):
+            self.tasks = read_tasks(self.root)
+        self.info = info
+        self.rows += rows
+        self._stats = None
+        return rows
 
     @property
     def features(self) -> dict[str, dict[str, Any]]:
@@ -92,9 +115,21 @@ class DatasetReader:
         self.episodes: list[dict[str, Any]] = []
         self._locations: list[tuple[int, dict[str, Any]]] = []  # (source, storage row) per position
         for s, src in enumerate(self._sources):
-            for row in src.rows:
-                self.episodes.append({**episode_public(row), "source": s})
-                self._locations.append((s, row))
+            self._append(s, src.rows)
+
+    def _append(self, source: int, rows: list[dict[str, Any]]) -> None:
+        for row in rows:
+            self.episodes.append({**episode_public(row), "source": source})
+            self._locations.append((source, row))
+
+    def refresh(self) -> int:
+        """Take in the episodes a writer committed since this reader was made (one dataset only: a
+        merge's positions would shift); returns how many. Costs one episodes file, not the dataset."""
+        if len(self._sources) != 1:
+            raise DatasetError(f"refresh reads one dataset; this reader merges {len(self._sources)}")
+        rows = self._sources[0].refresh()
+        self._append(0, rows)
+        return len(rows)
 
     @classmethod
     def merge(cls, roots: Sequence[str | Path], weights: Sequence[float] | None = None) -> DatasetReader:

@@ -16,7 +16,14 @@ import numpy as np
 
 from shared.dataset import layout as L
 from shared.dataset.layout import DatasetError
-from shared.dataset.meta import arrow_type, read_episode_rows, read_parquet, read_tasks, stat_features
+from shared.dataset.meta import (
+    arrow_type,
+    episodes_files,
+    read_episode_rows,
+    read_parquet,
+    read_tasks,
+    stat_features,
+)
 from shared.dataset.stats import STAT_NAMES
 from shared.dataset.video import probe_video
 
@@ -101,18 +108,23 @@ def _check_features(features: dict[str, dict[str, Any]], info_path: Path, report
 
 
 def _check_episodes(root: Path, info: dict[str, Any], tasks: list[str], report: Report) -> list[dict[str, Any]]:
-    path = root / L.EPISODES_PATH
+    path = root / "meta/episodes"
     err = report.errors.append
     committed = int(info["total_episodes"])
-    names = set(read_parquet(path).column_names) if path.exists() else set()
+    files = episodes_files(root)
+    if not files:
+        err(f"{path}: no episodes file (chunk-CCC/file-FFF.parquet)")
+        return []
     columns = [*REQUIRED_EPISODE_COLUMNS]
     for key in L.video_keys(info["features"]):
         columns += [f"videos/{key}/{c}" for c in ("chunk_index", "file_index", "from_timestamp", "to_timestamp")]
     columns += [f"stats/{k}/{s}" for k in stat_features(info["features"]) for s in STAT_NAMES]
-    absent = [c for c in columns if c not in names]
-    if committed and absent:
-        err(f"{path}: missing columns {absent[:8]}{' …' if len(absent) > 8 else ''}")
-        return []
+    for _, file in files:
+        names = set(read_parquet(file).schema.names)
+        absent = [c for c in columns if c not in names]
+        if committed and absent:
+            err(f"{file}: missing columns {absent[:8]}{' …' if len(absent) > 8 else ''}")
+            return []
     rows = read_episode_rows(root)
     kept = [r for r in rows if r["episode_index"] < committed]
     if len(rows) > len(kept):

@@ -6,7 +6,8 @@ Commit protocol (one episode; every step is fsynced before the next):
    per-frame columns are buffered in memory (small: no images);
 2. on commit: flush the encoders, write the data parquet into the staging dir, rename data and video
    files to their final ``data/…`` and ``videos/…`` paths (new names only: nothing committed is touched);
-3. rewrite meta/tasks.parquet (if the task is new), meta/episodes/…, meta/stats.json, each atomically
+3. rewrite meta/tasks.parquet (if the task is new), the newest meta/episodes file (or start the next one),
+   meta/stats.json, each atomically
    (write tmp + fsync + rename);
 4. rewrite meta/info.json atomically -- **the commit point**: an episode exists iff its index is
    below ``info["total_episodes"]``.
@@ -37,6 +38,7 @@ from shared.dataset.layout import DatasetError
 from shared.dataset.meta import (
     ARROW_DTYPES,
     episode_stats,
+    episodes_location,
     read_episode_rows,
     read_tasks,
     stat_features,
@@ -282,6 +284,8 @@ class DatasetWriter:
         stats.update({key: acc.result() for key, acc in ep.image_stats.items()})
         row.update(stats_columns(stats))
         chunks = int(self._info["chunks_size"])
+        location, file_rows = self._episodes_file_for_next()
+        row["meta/episodes/chunk_index"], row["meta/episodes/file_index"] = location
         tasks = self._tasks + [ep.task] if ep.task_index == len(self._tasks) else self._tasks
         new_stats = aggregate([self._stats, stats]) if self._stats else stats
         new_info = {**self._info, "total_episodes": ep.index + 1, "total_frames": self.num_frames + ep.length,
@@ -292,7 +296,7 @@ class DatasetWriter:
                 L.durable_move(enc.path, self.root / L.video_relpath(key, ep.index, chunks))
             if tasks is not self._tasks:
                 write_tasks(self.root, tasks)
-            write_episodes(self.root, [*self._rows, row], self.features)
+            write_episodes(self.root, [*file_rows, row], self.features, location)
             L.atomic_write_json(self.root / L.STATS_PATH, to_stats_json(new_stats, self.features))
             L.atomic_write_json(self.root / L.INFO_PATH, new_info)  # the commit point
         except BaseException:
@@ -340,6 +344,18 @@ class DatasetWriter:
             raise DatasetError("no episode is open; call begin_episode first")
         return self._episode
 
+    def _episodes_file_for_next(self) -> tuple[tuple[int, int], list[dict[str, Any]]]:
+        """Where the next episode's row goes, and the committed rows already in that file."""
+        if not self._rows:
+            return (0, 0), []
+        newest = episodes_location(self._rows[-1])
+        in_newest = 0
+        while in_newest < len(self._rows) and episodes_location(self._rows[-1 - in_newest]) == newest:
+            in_newest += 1
+        if in_newest < L.EPISODES_PER_FILE:
+            return newest, self._rows[-in_newest:]
+        return L.next_episodes_file(newest, int(self._info["chunks_size"])), []
+
     def _data_table(self, ep: _Episode) -> pa.Table:
         arrays, names = [], []
         for name in L.data_keys(self.features):
@@ -369,7 +385,7 @@ class DatasetWriter:
             "episode_index": ep.index, "tasks": [ep.task], "length": ep.length,
             "data/chunk_index": chunk, "data/file_index": file,
             "dataset_from_index": self.num_frames, "dataset_to_index": self.num_frames + ep.length,
-            "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
+            "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,  # set at commit
             "kind": ep.kind,
             "round": -1 if fields.get("round") is None else int(fields["round"]),
             "success": None if success is None else bool(success),
@@ -437,7 +453,7 @@ def _recover(root: Path, info: dict[str, Any]) -> tuple[list[str], list[dict[str
     tasks = read_tasks(root)
     kept = [r for r in rows if r["episode_index"] < committed]
     if [r["episode_index"] for r in kept] != list(range(committed)):
-        raise DatasetError(f"{root / L.EPISODES_PATH}: committed episodes 0..{committed - 1} are not all present")
+        raise DatasetError(f"{root / 'meta/episodes'}: committed episodes 0..{committed - 1} are not all present")
     dropped: dict[int, list[str]] = {}
     for r in rows[len(kept):]:
         dropped.setdefault(r["episode_index"], []).append("episodes row")
@@ -467,10 +483,23 @@ def _recover(root: Path, info: dict[str, Any]) -> tuple[list[str], list[dict[str
         tasks = tasks[: int(info["total_tasks"])]
         write_tasks(root, tasks)
     if len(kept) != len(rows):
-        write_episodes(root, kept, features)
+        _rewrite_episodes_files(root, rows, committed, features)
     if stats_stale or dropped:
         L.atomic_write_json(root / L.STATS_PATH, to_stats_json(stats, features))
     return tasks, kept
+
+
+def _rewrite_episodes_files(root: Path, rows: list[dict[str, Any]], committed: int,
+                            features: dict[str, dict[str, Any]]) -> None:
+    """Drop the rows of uncommitted episodes from the episodes files that hold them; a file left with
+    none is removed (the first is kept, empty, as a new dataset has it)."""
+    touched = {episodes_location(r) for r in rows if r["episode_index"] >= committed}
+    for location in sorted(touched):
+        left = [r for r in rows if episodes_location(r) == location and r["episode_index"] < committed]
+        if left or location == (0, 0):
+            write_episodes(root, left, features, location)
+        else:
+            (root / L.episodes_relpath(*location)).unlink()
 
 
 def _stats_count(root: Path) -> int | None:
