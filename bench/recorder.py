@@ -9,8 +9,9 @@ the issue's targets: >= 20x a 10 Hz control rate (200 frames/s) and <= 0.5 s per
 ``--scaling N`` also commits N short episodes into one dataset twice, side by side: with the episodes
 table in files of ``EPISODES_PER_FILE`` rows (the layout) and in one file (the layout before, every
 commit rewriting every row). It reports a commit's cost and the recorder's per-commit read-back
-(``DatasetReader.refresh`` against a new reader) early and late in the dataset: the ratio late / early
-is what the layout is judged by (~1: a commit's cost does not grow with the dataset).
+(``DatasetReader.refresh``, and a new reader as the recorder made before) over the first and the last
+episodes file's worth of episodes: the ratio late / early is what the layout is judged by (~1: a
+commit's cost does not grow with the dataset).
 """
 
 from __future__ import annotations
@@ -92,12 +93,11 @@ def run(root: Path, episodes: int, frames: int, lossless: bool) -> dict[str, flo
 
 SCALING_FEATURES = {k: v for k, v in FEATURES.items() if v["dtype"] != "video"}
 SCALING_FRAMES = 20
-SCALING_WINDOW = 50  # commits averaged at each end
 
 
-def scaling_run(root: Path, episodes: int, per_file: int) -> dict[str, float]:
+def scaling_run(root: Path, episodes: int, per_file: int, window: int) -> dict[str, float]:
     """Commit ``episodes`` short camera-less episodes with ``per_file`` rows an episodes file: median
-    commit and read-back seconds over the first and the last ``SCALING_WINDOW`` episodes."""
+    commit and read-back seconds over the first and the last ``window`` episodes."""
     rng = np.random.default_rng(0)
     frame = {"observation.state": rng.standard_normal(8).astype(np.float32),
              "observation.environment_state": rng.standard_normal(10).astype(np.float32),
@@ -117,7 +117,7 @@ def scaling_run(root: Path, episodes: int, per_file: int) -> dict[str, float]:
             start = time.perf_counter()
             reader.refresh()
             refresh_s.append(time.perf_counter() - start)
-            if ep < SCALING_WINDOW or ep >= episodes - SCALING_WINDOW:
+            if ep < window or ep >= episodes - window:
                 start = time.perf_counter()
                 DatasetReader(root)
                 reopen_s.append(time.perf_counter() - start)
@@ -126,21 +126,22 @@ def scaling_run(root: Path, episodes: int, per_file: int) -> dict[str, float]:
         L.EPISODES_PER_FILE = saved
     if reader.num_episodes != episodes or not validate(root).ok:
         raise SystemExit(f"scaling dataset {root} is not what was written")
-    early, late = slice(0, SCALING_WINDOW), slice(-SCALING_WINDOW, None)
-    return {"commit_early": statistics.median(commit_s[early]), "commit_late": statistics.median(commit_s[late]),
-            "reopen_early": statistics.median(reopen_s[early]), "reopen_late": statistics.median(reopen_s[late]),
-            "refresh_early": statistics.median(refresh_s[early]),
-            "refresh_late": statistics.median(refresh_s[late])}
+    early, late = slice(0, window), slice(-window, None)
+    return {f"{name}_{end}": statistics.median(values[part]) for name, values in
+            (("commit", commit_s), ("reopen", reopen_s), ("refresh", refresh_s))
+            for end, part in (("early", early), ("late", late))}
 
 
-def scaling_table(split: dict[str, float], one_file: dict[str, float], episodes: int) -> str:
-    lines = [f"| per commit (median of {SCALING_WINDOW}) | episodes 1-{SCALING_WINDOW} ms | "
-             f"episodes {episodes - SCALING_WINDOW + 1}-{episodes} ms | late / early |", "|---|---:|---:|---:|"]
-    rows = [(f"commit, episodes table in files of {L.EPISODES_PER_FILE}", split["commit_early"], split["commit_late"]),
-            ("commit, episodes table in one file (before)", one_file["commit_early"], one_file["commit_late"]),
-            ("recorder read-back: DatasetReader.refresh", split["refresh_early"], split["refresh_late"]),
-            ("recorder read-back: a new DatasetReader (before)", split["reopen_early"], split["reopen_late"])]
-    lines += [f"| {name} | {early * 1e3:.2f} | {late * 1e3:.2f} | {late / early:.2f} |" for name, early, late in rows]
+def scaling_table(split: dict[str, float], one_file: dict[str, float], episodes: int, window: int) -> str:
+    lines = [f"| per commit (median of {window}) | episodes 1-{window} ms | "
+             f"episodes {episodes - window + 1}-{episodes} ms | late / early |", "|---|---:|---:|---:|"]
+    rows = [(f"commit, episodes table in files of {window}", split, "commit"),
+            ("commit, episodes table in one file (before)", one_file, "commit"),
+            (f"recorder read-back: DatasetReader.refresh, files of {window}", split, "refresh"),
+            ("recorder read-back: DatasetReader.refresh, one file", one_file, "refresh"),
+            ("recorder read-back: a new DatasetReader, one file (before)", one_file, "reopen")]
+    lines += [f"| {name} | {r[f'{key}_early'] * 1e3:.2f} | {r[f'{key}_late'] * 1e3:.2f} | "
+              f"{r[f'{key}_late'] / r[f'{key}_early']:.2f} |" for name, r, key in rows]
     return "\n".join(lines)
 
 
@@ -166,11 +167,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--lossless", action="store_true", help="bit-exact cameras (libx264rgb qp 0)")
     parser.add_argument("--dir", type=Path, help="where to write (default: a temporary directory)")
+    window = L.EPISODES_PER_FILE  # a full episodes file at each end
     parser.add_argument("--scaling", type=int, default=0, metavar="N",
-                        help=f"also time commits early and late in a dataset of N short episodes (>= {2 * SCALING_WINDOW})")
+                        help=f"also time commits early and late in a dataset of N short episodes (a multiple of "
+                             f"{window}, >= {2 * window})")
     args = parser.parse_args(argv)
-    if args.scaling and args.scaling < 2 * SCALING_WINDOW:
-        parser.error(f"--scaling needs at least {2 * SCALING_WINDOW} episodes")
+    if args.scaling and (args.scaling < 2 * window or args.scaling % window):
+        parser.error(f"--scaling needs a multiple of {window} episodes, at least {2 * window}")
     with tempfile.TemporaryDirectory(prefix="skillshot-bench-") as tmp:
         root = args.dir or Path(tmp) / "dataset"
         results = run(root, args.episodes, args.frames, args.lossless)
@@ -180,10 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     print(table(results, args.frames))
     if args.scaling:
         with tempfile.TemporaryDirectory(prefix="skillshot-bench-") as tmp:
-            split = scaling_run(Path(tmp) / "split", args.scaling, L.EPISODES_PER_FILE)
-            one_file = scaling_run(Path(tmp) / "one-file", args.scaling, args.scaling + 1)
-        print(f"\ndataset scaling: {args.scaling} episodes x {SCALING_FRAMES} frames, no cameras\n")
-        print(scaling_table(split, one_file, args.scaling))
+            split = scaling_run(Path(tmp) / "split", args.scaling, window, window)
+            one_file = scaling_run(Path(tmp) / "one-file", args.scaling, args.scaling + 1, window)
+        print(f"\ndataset scaling: {args.scaling} episodes x {SCALING_FRAMES} frames, no cameras, each end a full "
+              f"episodes file\n")
+        print(scaling_table(split, one_file, args.scaling, window))
     ok = results["sustained_fps"] >= TARGET_FPS and results["commit_max_s"] <= TARGET_COMMIT_S
     return 0 if ok else 1
 

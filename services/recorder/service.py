@@ -51,7 +51,7 @@ class Recorder:
         self.assemblers: dict[str, EpisodeAssembler] = {}
         self._recordings: dict[tuple[str, str], Any] = {}
         self._readers: dict[tuple[str, str], Any] = {}  # DatasetReader per dataset, refreshed at each commit
-        self._robot_dataset: dict[str, tuple[str, str]] = {}
+        self._logged: dict[tuple[str, str], int] = {}  # per dataset: episodes below this are in its recording
 
     def assembler(self, robot_id: str) -> EpisodeAssembler:
         if robot_id not in self.assemblers:
@@ -63,16 +63,14 @@ class Recorder:
         if isinstance(message, Frame):
             self.assembler(message.observation.robot_id).on_frame(message)
         elif isinstance(message, EpisodeEvent):
-            assembler = self.assembler(message.robot_id)
-            committed = assembler.stats.committed
-            assembler.on_event(message)
-            if assembler.stats.committed > committed:
-                self._log_to_rerun(message.robot_id)
+            self.assembler(message.robot_id).on_event(message)
+        self._log_new_episodes()  # a frame commits an episode too, when its end event came first
 
     def tick(self) -> None:
         """Let time-outs fire (episodes whose last frames never came)."""
         for assembler in self.assemblers.values():
             assembler.drain()
+        self._log_new_episodes()
 
     def _writer(self, start: dict[str, Any], frame: Frame, robot_id: str) -> DatasetWriter:
         dataset = check_segment(str(start.get("dataset", "default")), "dataset name")
@@ -85,18 +83,24 @@ class Recorder:
                 self.writers[key] = DatasetWriter.create(path, fps=self.fps, features=features_for_frame(frame),
                                                          robot_type="floating_gripper", lossless=self.lossless)
             log.info("recording robot %s into %s", robot_id, path)
-        self._robot_dataset[robot_id] = key
+            self._logged[key] = self.writers[key].num_episodes  # what was there before goes to Rerun with `view`
         return self.writers[key]
 
-    def _log_to_rerun(self, robot_id: str) -> None:
+    def _log_new_episodes(self) -> None:
         if self.rerun == "off":
             return
+        for key, writer in self.writers.items():
+            if writer.num_episodes > self._logged[key]:
+                self._log_to_rerun(key, self._logged[key])
+                self._logged[key] = writer.num_episodes
+
+    def _log_to_rerun(self, key: tuple[str, str], first: int) -> None:
+        """Log the dataset's episodes from ``first`` on to its recording."""
         import rerun as rr
 
         from services.recorder.visualize import APPLICATION_ID, log_episode
         from shared.dataset import DatasetReader
 
-        key = self._robot_dataset[robot_id]
         if key not in self._recordings:
             rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{self.root.name}-{key[0]}-{key[1]}")
             if self.rerun == "file":
@@ -109,7 +113,8 @@ class Recorder:
         else:
             self._readers[key] = DatasetReader(self.root / key[0] / key[1])
         reader = self._readers[key]
-        log_episode(self._recordings[key], reader, reader.num_episodes - 1)
+        for episode in range(first, reader.num_episodes):
+            log_episode(self._recordings[key], reader, episode)
 
     def listing(self) -> dict[str, Any]:
         return {f"{d}/{r}": {"path": str(self.root / d / r), "episodes": w.num_episodes, "frames": w.num_frames}

@@ -199,9 +199,18 @@ def fsync_file(path: Path) -> None:
         os.fsync(f.fileno())
 
 
+def make_dirs(path: Path) -> None:
+    """``mkdir -p`` whose new directories survive a power loss (each one's parent is fsynced)."""
+    if path.is_dir():
+        return
+    make_dirs(path.parent)
+    path.mkdir(exist_ok=True)
+    fsync_dir(path.parent)
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Replace ``path`` with ``data`` so that a crash leaves either the old or the new file, never half."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_dirs(path.parent)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -222,6 +231,6 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 def durable_move(src: Path, dst: Path) -> None:
     """fsync ``src``, rename it onto ``dst`` (same filesystem) and fsync ``dst``'s directory."""
     fsync_file(src)
-    dst.parent.mkdir(parents=True, exist_ok=True)
+    make_dirs(dst.parent)
     os.replace(src, dst)
     fsync_dir(dst.parent)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import io
 import json
 import math
+import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +29,8 @@ from shared.dataset.layout import (
 )
 from shared.dataset.stats import STAT_NAMES, Stats
 
+_EPISODES_DIR_NAME = re.compile(r"chunk-(\d+)")
+_EPISODES_FILE_NAME = re.compile(r"file-(\d+)\.parquet")
 ARROW_DTYPES = {"float32": pa.float32(), "int64": pa.int64(), "bool": pa.bool_(), "string": pa.string()}
 
 
@@ -38,8 +42,17 @@ def arrow_type(spec: dict[str, Any]) -> pa.DataType:
 
 def read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
     """Read a parquet file; any failure becomes a DatasetError naming the file."""
+    return _parquet(path, lambda p: pq.read_table(p, columns=columns))
+
+
+def read_schema(path: Path) -> pa.Schema:
+    """A parquet file's schema, without reading its data; any failure becomes a DatasetError naming the file."""
+    return _parquet(path, pq.read_schema)
+
+
+def _parquet(path: Path, read: Callable[[Path], Any]) -> Any:
     try:
-        return pq.read_table(path, columns=columns)
+        return read(path)
     except FileNotFoundError:
         raise DatasetError(f"{path}: missing") from None
     except (OSError, pa.ArrowException, ValueError) as exc:
@@ -125,18 +138,17 @@ def episodes_files(root: Path) -> list[tuple[tuple[int, int], Path]]:
     """The episodes files of ``root`` as ((chunk_index, file_index), path), in that order."""
     found = []
     for path in root.glob(EPISODES_GLOB):
-        try:
-            location = (int(path.parent.name.split("-", 1)[1]), int(path.stem.split("-", 1)[1]))
-        except ValueError:
-            raise DatasetError(f"{path}: not an episodes file name (chunk-CCC/file-FFF.parquet)") from None
-        found.append((location, path))
+        chunk, file = _EPISODES_DIR_NAME.fullmatch(path.parent.name), _EPISODES_FILE_NAME.fullmatch(path.name)
+        if chunk is None or file is None:
+            raise DatasetError(f"{path}: not an episodes file name (chunk-CCC/file-FFF.parquet)")
+        found.append(((int(chunk[1]), int(file[1])), path))
     return sorted(found)
 
 
 def read_episode_rows(root: Path, start: tuple[int, int] = (0, 0)) -> list[dict[str, Any]]:
     """Rows of the episodes files at or after ``start`` (chunk_index, file_index), in storage form, sorted
     by episode_index (may include uncommitted). Every row names the file it is in."""
-    rows: list[dict[str, Any]] = []
+    rows: list[tuple[dict[str, Any], Path]] = []
     for location, path in episodes_files(root):
         if location < start:
             continue
@@ -149,12 +161,12 @@ def read_episode_rows(root: Path, start: tuple[int, int] = (0, 0)) -> list[dict[
             if named != location:
                 raise DatasetError(f"{path}: episode {row['episode_index']} names episodes file {named}, "
                                    f"it is in {location}")
-            rows.append(row)
-    rows.sort(key=lambda r: r["episode_index"])
-    for before, after in zip(rows, rows[1:], strict=False):
+            rows.append((row, path))
+    rows.sort(key=lambda pair: pair[0]["episode_index"])
+    for (before, first), (after, second) in zip(rows, rows[1:], strict=False):
         if before["episode_index"] == after["episode_index"]:
-            raise DatasetError(f"{root / 'meta/episodes'}: episode {after['episode_index']} has two rows")
-    return rows
+            raise DatasetError(f"episode {after['episode_index']} has two rows: in {first} and in {second}")
+    return [row for row, _ in rows]
 
 
 def episodes_location(row: dict[str, Any]) -> tuple[int, int]:

@@ -59,8 +59,9 @@ class _Source:
         if [r["episode_index"] for r in rows] != list(range(known, committed)):
             raise DatasetError(f"{self.root / 'meta/episodes'}: rows for episodes {known}..{committed - 1} "
                                "are not all present")
-        if int(info.get("total_tasks", -1)) != len(self.tasks):
-            self.tasks = read_tasks(self.root)
+        committed_tasks = int(info.get("total_tasks", 0))
+        if len(self.tasks) != committed_tasks:  # tasks.parquet may also hold an interrupted commit's task
+            self.tasks = read_tasks(self.root)[:committed_tasks]
         self.info = info
         self.rows += rows
         self._stats = None

@@ -21,6 +21,7 @@ from shared.dataset.meta import (
     episodes_files,
     read_episode_rows,
     read_parquet,
+    read_schema,
     read_tasks,
     stat_features,
 )
@@ -120,7 +121,7 @@ def _check_episodes(root: Path, info: dict[str, Any], tasks: list[str], report: 
         columns += [f"videos/{key}/{c}" for c in ("chunk_index", "file_index", "from_timestamp", "to_timestamp")]
     columns += [f"stats/{k}/{s}" for k in stat_features(info["features"]) for s in STAT_NAMES]
     for _, file in files:
-        names = set(read_parquet(file).schema.names)
+        names = set(read_schema(file).names)
         absent = [c for c in columns if c not in names]
         if committed and absent:
             err(f"{file}: missing columns {absent[:8]}{' …' if len(absent) > 8 else ''}")

@@ -349,30 +349,42 @@ end_to_end() {
 # started before the kill, must see the member's liveliness token drop (polling `status` could miss
 # an outage shorter than one poll: a light service's container restarts in seconds), then the
 # restart policy must bring the container back and the member must be live again.
-kill_service() {
-    local service=$1 member=$2 c pid restarts t0 deadline watcher watch
-    c=$(ctr "$service")
-    pid=$(podman inspect "$c" --format '{{.State.Pid}}')
-    restarts=$(podman inspect "$c" --format '{{.RestartCount}}')
-    watch=$(mktemp)
-    local attempt
+
+# watch_missing MEMBER: start that watcher (WATCHER: its pid, WATCH: its output, WATCH_MEMBER: MEMBER).
+watch_missing() {
+    local member=$1 attempt deadline
+    WATCH=$(mktemp) WATCH_MEMBER=$member
     # A probe's first connect to the router failed once in CI ("Unable to connect to any of
     # [tcp/router:7447]") while every service stayed connected: a watcher that exits before it watches is started
-    # again, three times at most.
+    # again, three times at most. Its retry took 13 s once, so a step that kills mid-job starts it before the job.
     for attempt in 1 2 3; do
         probe status --run-id "$RUN_ID" --connect tcp/router:7447 --timeout 10 --require "$member" \
-            --until-missing 30 >"$watch" 2>&1 &
-        watcher=$!
+            --until-missing 90 >"$WATCH" 2>&1 &
+        WATCHER=$!
         deadline=$((SECONDS + 60))
-        until grep -q '^watching' "$watch" || ! kill -0 "$watcher" 2>/dev/null || [ $SECONDS -ge $deadline ]; do
+        until grep -q '^watching' "$WATCH" || ! kill -0 "$WATCHER" 2>/dev/null || [ $SECONDS -ge $deadline ]; do
             sleep 0.2
         done
-        grep -q '^watching' "$watch" && break
-        echo "the liveliness watcher did not start (attempt $attempt):"; cat "$watch"
-        kill "$watcher" 2>/dev/null || true  # it has usually exited already (under set -e a failed kill ends the step)
+        grep -q '^watching' "$WATCH" && return 0
+        echo "the liveliness watcher did not start (attempt $attempt):"; cat "$WATCH"
+        kill "$WATCHER" 2>/dev/null || true  # it has usually exited already (under set -e a failed kill ends the step)
         [ "$attempt" -lt 3 ] || return 1
         sleep 1
     done
+}
+
+# The watcher a step started for MEMBER is used; otherwise one is started now.
+kill_service() {
+    local service=$1 member=$2 c pid restarts t0 deadline
+    c=$(ctr "$service")
+    pid=$(podman inspect "$c" --format '{{.State.Pid}}')
+    restarts=$(podman inspect "$c" --format '{{.RestartCount}}')
+    if [ -z "${WATCHER:-}" ] || [ "${WATCH_MEMBER:-}" != "$member" ] || ! kill -0 "$WATCHER" 2>/dev/null; then
+        [ -z "${WATCHER:-}" ] || kill "$WATCHER" 2>/dev/null || true  # a failed step's watcher on another member
+        watch_missing "$member" || return 1
+    fi
+    local watcher=$WATCHER watch=$WATCH
+    WATCHER=""
     log "kill -9 of $service's process (container $c, host pid $pid)"
     t0=$SECONDS
     kill -9 "$pid"
@@ -423,6 +435,7 @@ sys.exit(0 if {"policy", "skill", "value"} <= set(kinds) else 1)'
 # failed-infrastructure instead of hanging, the restart policy brings the sim back, the next runs.
 kill_sim() {
     local cue=$WORK/await.log bg=$WORK/shoot_killed.log deadline
+    watch_missing sim/r0 || return 1
     script "$NET" await_event.py --connect tcp/router:7447 --robot r0 --kind episode_start --timeout 120 \
         >"$cue" 2>&1 &
     local cue_pid=$!

@@ -13,12 +13,16 @@ def test_every_committed_episode_reaches_the_recording(tmp_path, monkeypatch):
     monkeypatch.setattr(L, "EPISODES_PER_FILE", 2)  # five episodes span three episodes files
     recorder = Recorder(tmp_path, fps=10, end_timeout_s=2.0, lossless=True, rerun="file")
     for ep in range(5):
+        frames = shooting_episode(ep)
         recorder.handle(event(ep, "episode_start", task="stack the cubes", kind="shooting", round=0,
                               dataset="round-0"))
-        for frame in shooting_episode(ep):
+        for frame in frames[:-2]:
             recorder.handle(frame)
         recorder.handle(event(ep, "verify", segment=0, accepted=True))
-        recorder.handle(event(ep, "episode_end", frames=10, outcome={"success": ep % 2 == 0, "progress": 1.0}))
+        end = event(ep, "episode_end", frames=10, outcome={"success": ep % 2 == 0, "progress": 1.0})
+        # the end event ahead of the last frames (the service takes events first): a frame commits it
+        for message in (frames[-2:] + [end] if ep % 2 else [end] + frames[-2:]):
+            recorder.handle(message)
     recorder.close()
     root = tmp_path / "round-0" / "r0"
     assert DatasetReader(root).num_episodes == 5

@@ -1,10 +1,11 @@
-"""Writer process for the kill -9 tests: ``python dataset_crash_child.py ROOT MODE``.
+"""Writer process for the kill -9 tests: ``python dataset_crash_child.py ROOT MODE [EPISODES_PER_FILE]``.
 
 Commits two episodes, then, by MODE:
   mid-episode     begins a third, adds frames, prints READY and sleeps (the parent kills it)
   after-<step>    commits a third but SIGKILLs itself right after <step> of the commit protocol:
                   videos (files renamed into place), episodes (meta/episodes rewritten), stats
   loop            keeps committing episodes, printing each committed index, until killed
+EPISODES_PER_FILE (default: the layout's) sets the rows of an episodes file, so that commits cross into new files.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ def kill_after(name: str, when=lambda *a, **k: True) -> None:
 
 def main() -> None:
     root, mode = Path(sys.argv[1]), sys.argv[2]
+    if len(sys.argv) > 3:
+        writer_module.L.EPISODES_PER_FILE = int(sys.argv[3])
     writer = new_dataset(root, lossless=True)
     for seed in range(2):
         write_episode(writer, 8 + seed, seed=seed)

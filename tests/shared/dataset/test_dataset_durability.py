@@ -22,9 +22,10 @@ CHILD = Path(__file__).parent / "dataset_crash_child.py"
 REPO = Path(__file__).resolve().parents[3]
 
 
-def _spawn(root: Path, mode: str) -> subprocess.Popen:
+def _spawn(root: Path, mode: str, per_file: int | None = None) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.Popen([sys.executable, str(CHILD), str(root), mode], stdout=subprocess.PIPE, text=True,
+    extra = [] if per_file is None else [str(per_file)]
+    return subprocess.Popen([sys.executable, str(CHILD), str(root), mode, *extra], stdout=subprocess.PIPE, text=True,
                             env=env, cwd=REPO)
 
 
@@ -75,10 +76,11 @@ def test_kill_mid_episode(tmp_path, caplog):
     _reopen_and_continue(root, caplog, dropped=True)
 
 
-@pytest.mark.parametrize("step", ["videos", "episodes", "stats"])
-def test_kill_inside_commit(tmp_path, caplog, step):
+# per_file 2: the third episode's row is the first of a new episodes file
+@pytest.mark.parametrize("step, per_file", [("videos", None), ("episodes", None), ("stats", None), ("episodes", 2)])
+def test_kill_inside_commit(tmp_path, caplog, step, per_file):
     root = tmp_path / "ds"
-    child = _spawn(root, f"after-{step}")
+    child = _spawn(root, f"after-{step}", per_file)
     out, _ = child.communicate(timeout=60)
     assert child.returncode == -signal.SIGKILL and "NOT KILLED" not in out
     report = validate(root)
@@ -87,14 +89,17 @@ def test_kill_inside_commit(tmp_path, caplog, step):
     _assert_committed_intact(root, 2)
     if step == "stats":
         assert DatasetReader(root).stats["index"]["count"].tolist() == [17]  # stale stats.json not trusted
+    new_file = root / "meta/episodes/chunk-000/file-001.parquet"
+    assert new_file.exists() == (per_file == 2)
     _reopen_and_continue(root, caplog, dropped=True)
+    assert not new_file.exists()  # the uncommitted row's file went with it
 
 
 def test_kill_at_random_moments(tmp_path, caplog):
     rng = random.Random(1234)
     for attempt in range(3):
         root = tmp_path / f"ds{attempt}"
-        child = _spawn(root, "loop")
+        child = _spawn(root, "loop", per_file=3 if attempt else None)  # episodes files of 3 rows: many new files
         committed = -1
         deadline = time.monotonic() + rng.uniform(0.3, 1.0)
         for line in child.stdout:

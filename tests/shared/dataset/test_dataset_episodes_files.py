@@ -8,7 +8,7 @@ from dataset_helpers import new_dataset, write_episode
 
 from shared.dataset import DatasetError, DatasetReader, DatasetWriter
 from shared.dataset import layout as L
-from shared.dataset.meta import episodes_schema, read_episode_rows, write_episodes
+from shared.dataset.meta import episodes_schema, read_episode_rows, read_tasks, write_episodes, write_tasks
 from shared.dataset.validate import validate
 
 EPISODES_DIR = "meta/episodes"
@@ -115,15 +115,22 @@ def test_refresh_takes_in_new_commits_as_a_fresh_reader_sees_them(tmp_path, thre
         write_episode(w, 2, seed=0)
         write_episode(w, 3, seed=1)
         reader = DatasetReader(root)
-        assert reader.refresh() == 0
+        assert reader.refresh() == 0 and reader.stats["action"]["count"].tolist() == [5]
         for seed in range(2, 7):
             write_episode(w, 2 + seed % 2, seed=seed, task="open the drawer" if seed == 5 else "stack the cubes")
         assert reader.refresh() == 5
+        write_episode(w, 2, seed=7)
+        # the first file is full: a refresh reads from the second on, not the whole table again
+        first = root / "meta/episodes/chunk-000/file-000.parquet"
+        kept = first.read_bytes()
+        first.write_bytes(b"not parquet")
+        assert reader.refresh() == 1
+        first.write_bytes(kept)
     fresh = DatasetReader(root)
     assert reader.episodes == fresh.episodes and reader.tasks == fresh.tasks
     assert reader.num_frames == fresh.num_frames == int(fresh.info["total_frames"])
     assert reader.stats["action"]["count"] == fresh.stats["action"]["count"]
-    assert reader.load_episode(6)["episode_index"].tolist() == [6, 6]
+    assert reader.load_episode(7)["episode_index"].tolist() == [7, 7]
     with pytest.raises(DatasetError, match="merges 2"):
         DatasetReader.merge([root, root]).refresh()
 
@@ -134,3 +141,12 @@ def test_an_empty_dataset_keeps_its_first_episodes_file(tmp_path):
     assert pq.read_schema(root / "meta/episodes/chunk-000/file-000.parquet").names == episodes_schema(
         DatasetReader(root).features).names
     assert DatasetReader(root).num_episodes == 0 and validate(root).ok
+
+
+def test_a_task_of_an_interrupted_commit_is_not_read(tmp_path):
+    """tasks.parquet may hold one task more than info.json counts (a commit killed between the two)."""
+    root = written(tmp_path / "ds", 2)
+    write_tasks(root, [*read_tasks(root), "a task never committed"])
+    reader = DatasetReader(root)
+    assert reader.tasks == [["stack the cubes"]]
+    assert reader.refresh() == 0 and reader.tasks == [["stack the cubes"]]
