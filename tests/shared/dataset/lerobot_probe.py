@@ -4,7 +4,7 @@
     /tmp/lrvenv/bin/pip install --no-deps lerobot==0.4.4      # 0.4.x is the first with codebase v3.0
     /tmp/lrvenv/bin/pip install -c constraints.txt --find-links /opt/wheels \
         "datasets>=4,<5" draccus==0.10.0 jsonlines deepdiff termcolor einops accelerate av torch
-    python bench/recorder.py --episodes 2 --frames 30 --dir /tmp/lrds --lossless
+    python bench/recorder.py --episodes 2 --frames 30 --dir /tmp/lrds --lossless   # --episodes 120: two episodes files
     PYTHONPATH=. /tmp/lrvenv/bin/python tests/shared/dataset/lerobot_probe.py /tmp/lrds [pyav-shim]
 
 On machines where torchvision / torchcodec from PyPI do not load against the local CPU torch build,
@@ -91,6 +91,16 @@ def main() -> None:
     theirs = (item["observation.images.front"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
     print("image equal to our reader's:", np.array_equal(theirs, ours["observation.images.front"][5]))
     print("state equal:", np.allclose(item["observation.state"].numpy(), ours["observation.state"][5]))
+    # the last episode: its row is in the last meta/episodes file (several from EPISODES_PER_FILE episodes on)
+    reader = DatasetReader(root)
+    last_episode = reader.num_episodes - 1
+    row = reader.episodes[last_episode]
+    theirs_last = ds[int(row["dataset_from_index"]) + 5]
+    ours_last = reader.load_episode(last_episode)
+    print(f"episode {last_episode} (meta/episodes file {row['meta/episodes/chunk_index']}/"
+          f"{row['meta/episodes/file_index']}) index equal:", int(theirs_last["episode_index"]) == last_episode,
+          "image equal:", np.array_equal((theirs_last["observation.images.front"].permute(1, 2, 0).numpy() * 255)
+                                         .round().astype(np.uint8), ours_last["observation.images.front"][5]))
 
 
 if __name__ == "__main__":
