@@ -57,7 +57,7 @@ class _Source:
         known = len(self.rows)
         rows = [r for r in read_episode_rows(self.root, start) if known <= r["episode_index"] < committed]
         if [r["episode_index"] for r in rows] != list(range(known, committed)):
-            raise DatasetError(f"{self.root / 'meta/episodes'}: rows for episodes {known}..{committed - 1} "
+            raise DatasetError(f"{self.root / L.EPISODES_DIR}: rows for episodes {known}..{committed - 1} "
                                "are not all present")
         committed_tasks = int(info.get("total_tasks", 0))
         if len(self.tasks) != committed_tasks:  # tasks.parquet may also hold an interrupted commit's task

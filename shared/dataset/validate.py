@@ -109,7 +109,7 @@ def _check_features(features: dict[str, dict[str, Any]], info_path: Path, report
 
 
 def _check_episodes(root: Path, info: dict[str, Any], tasks: list[str], report: Report) -> list[dict[str, Any]]:
-    path = root / "meta/episodes"
+    path = root / L.EPISODES_DIR
     err = report.errors.append
     committed = int(info["total_episodes"])
     files = episodes_files(root)

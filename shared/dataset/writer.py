@@ -274,7 +274,8 @@ class DatasetWriter:
         ep = self._require_episode()
         if ep.length == 0:
             raise DatasetError(f"episode {ep.index} has no frames; add frames or discard it")
-        row = self._episode_row(ep, outcome or {}, episode_fields)
+        location, file_rows = self._episodes_file_for_next()
+        row = self._episode_row(ep, outcome or {}, episode_fields, location)
         for enc in ep.encoders.values():
             enc.finish()
         data_tmp = ep.staging / "data.parquet"
@@ -284,8 +285,6 @@ class DatasetWriter:
         stats.update({key: acc.result() for key, acc in ep.image_stats.items()})
         row.update(stats_columns(stats))
         chunks = int(self._info["chunks_size"])
-        location, file_rows = self._episodes_file_for_next()
-        row["meta/episodes/chunk_index"], row["meta/episodes/file_index"] = location
         tasks = self._tasks + [ep.task] if ep.task_index == len(self._tasks) else self._tasks
         new_stats = aggregate([self._stats, stats]) if self._stats else stats
         new_info = {**self._info, "total_episodes": ep.index + 1, "total_frames": self.num_frames + ep.length,
@@ -369,7 +368,8 @@ class DatasetWriter:
             names.append(name)
         return pa.Table.from_arrays(arrays, names=names)
 
-    def _episode_row(self, ep: _Episode, outcome: dict[str, Any], commit_fields: dict[str, Any]) -> dict[str, Any]:
+    def _episode_row(self, ep: _Episode, outcome: dict[str, Any], commit_fields: dict[str, Any],
+                     location: tuple[int, int]) -> dict[str, Any]:
         fields = {**ep.fields, **commit_fields}
         meta = {**ep.fields.get("meta", {}), **(commit_fields.get("meta") or {})}
         known = {"meta", "round", "judge_verdict", "policy_checkpoint"}
@@ -385,7 +385,7 @@ class DatasetWriter:
             "episode_index": ep.index, "tasks": [ep.task], "length": ep.length,
             "data/chunk_index": chunk, "data/file_index": file,
             "dataset_from_index": self.num_frames, "dataset_to_index": self.num_frames + ep.length,
-            "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,  # set at commit
+            "meta/episodes/chunk_index": location[0], "meta/episodes/file_index": location[1],
             "kind": ep.kind,
             "round": -1 if fields.get("round") is None else int(fields["round"]),
             "success": None if success is None else bool(success),
@@ -453,7 +453,7 @@ def _recover(root: Path, info: dict[str, Any]) -> tuple[list[str], list[dict[str
     tasks = read_tasks(root)
     kept = [r for r in rows if r["episode_index"] < committed]
     if [r["episode_index"] for r in kept] != list(range(committed)):
-        raise DatasetError(f"{root / 'meta/episodes'}: committed episodes 0..{committed - 1} are not all present")
+        raise DatasetError(f"{root / L.EPISODES_DIR}: committed episodes 0..{committed - 1} are not all present")
     dropped: dict[int, list[str]] = {}
     for r in rows[len(kept):]:
         dropped.setdefault(r["episode_index"], []).append("episodes row")
