@@ -5,11 +5,12 @@ spec check) for the ``state`` and ``rgb`` configs at batch 1 and 8; value-model 
 (8 flow samples averaged); training samples/s for both configs. Target from the issue: ``state``,
 batch 1, p50 <= 2 ms in-process on this CPU; a 3,000-step, batch-256 ``state`` run should take ~10 s.
 
-    python bench/learning.py [--threads 1] [--latency-calls 300] [--train-steps 200]
+    python bench/learning.py [--threads 1] [--latency-calls 300] [--train-steps 200] [--bus-only]
 
-Also the chunk latency through a policy-server process: one client in blocks interleaved with
-in-process blocks (as a ratio to in-process, and the ms the bus adds to the server's own model time,
-from its ``info``: target <= bench/bus.py's round trip), beside in-process calls after an idle gap
+Also the chunk latency through a policy-server process (``bench/policy_call.py``): one client in
+blocks interleaved with in-process blocks, an openpi-style websocket server of the same checkpoint
+and bench/bus.py's bare round trip (the ms the bus adds to the server's own model time, from its
+``info``: target <= that round trip, measured in the same run), in-process calls after an idle gap
 (what a server's forward pass always follows), then 8 concurrent clients; ``--sim`` adds the sim
 experiments of ``bench/learning_sim.py`` (BC success vs number of demos, each skill's success from
 perturbed starts, the value model's trigger accuracy).
@@ -137,24 +138,34 @@ def training_rows(steps: int, threads: int) -> list[Row]:
 
 
 def bus_latency_rows(args: argparse.Namespace) -> list[Row]:
-    """Chunk latency through the policy server process (p50, p99; 1 and 8 concurrent clients)."""
-    from learning_sim import bus_latency
+    """Chunk latency through a policy server process: the bus, beside an openpi-style websocket server of
+    the same checkpoint and the bare round trip (bench/policy_call.py)."""
+    from policy_call import COOL_GAP_S, policy_call_timings
 
     windows = synthetic_windows(512, images=False)
     with tempfile.TemporaryDirectory() as out:
         config = TrainConfig(steps=20, batch_size=64, progress=False, num_threads=args.threads, warmup_steps=0)
         path = train(windows, config, out, model_config=model_config("state")).checkpoint_path
-        rows = bus_latency(str(path), args.latency_calls, lambda: observation(windows, 0, "state"))
-    base, served = rows[0][2], rows[2][2]
-
-    # The issue's target for the one-client row: the bus adds no more than bench/bus.py's round trip.
-    def note(name: str, p50: float, p99: float) -> str:
-        if name != "bus (1 client)":
-            return f"p99 {p99:.2f}"
-        return f"p99 {p99:.2f}, bus adds {p50 - served:.2f} ms to the server's model time ({p50 - base:.2f} to in-process)"
-
-    return [Row(f"policy chunk p50 / p99 ms, {name}", "state", batch, p50, "ms", note(name, p50, p99),
-                f"{p50 / base:.2f} x in-process") for name, batch, p50, p99 in rows]
+        t = policy_call_timings(str(path), args.latency_calls, lambda: observation(windows, 0, "state"))
+    base = t["in-process"].p50
+    bus_adds = t["bus"].p50 - t["bus model"].p50
+    ws_adds = t["websocket"].p50 - t["websocket model"].p50
+    shown = [
+        ("in-process", "in-process", 1, ""),
+        ("in-process cooled", f"in-process, {COOL_GAP_S * 1e3:g} ms idle before each", 1, ""),
+        ("bus model", "policy server's model time (batch wait + forward)", 1, ""),
+        ("bus", "bus (1 client)", 1,
+         f"bus adds {bus_adds:.2f} ms to its server's model time: <= bare round trip {t['bare round trip'].p50:.2f} ms "
+         f"{'yes' if bus_adds <= t['bare round trip'].p50 else 'NO'}; {t['bus'].p50 / t['websocket'].p50:.2f} x websocket"),
+        ("websocket model", "websocket server's model time (forward)", 1, ""),
+        ("websocket", "openpi-style websocket server, same checkpoint (1 client)", 1,
+         f"websocket adds {ws_adds:.2f} ms to its server's model time"),
+        ("bare round trip", "bare round trip (bench/bus.py's zenoh server, fixed reply, 55 kB request)", 1, ""),
+        ("bus 8 clients", "bus (8 concurrent clients)", 8, ""),
+    ]
+    return [Row(f"policy chunk p50 / p99 ms, {label}", "state", batch, t[key].p50, "ms",
+                f"p99 {t[key].p99:.2f}" + (f"; {note}" if note else ""), f"{t[key].p50 / base:.2f} x in-process")
+            for key, label, batch, note in shown]
 
 
 def markdown(rows: list[Row]) -> str:
@@ -170,13 +181,15 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (the CPU is shared)")
     parser.add_argument("--latency-calls", type=int, default=300, help="timed calls per state row (rgb: 1/5)")
     parser.add_argument("--train-steps", type=int, default=200, help="timed steps of the state run (rgb: 1/10)")
+    parser.add_argument("--bus-only", action="store_true", help="only the rows through a policy-server process")
     parser.add_argument("--sim", action="store_true",
                         help="also the sim experiments: BC success vs demos, skills, value triggers (~20 min)")
     parser.add_argument("--sim-dir", default="runs/bench-learning", help="where the sim experiments keep data")
     parser.add_argument("--sim-steps", type=int, default=3000, help="training steps of each sim-experiment model")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    rows = latency_rows(args.latency_calls) + training_rows(args.train_steps, args.threads) + bus_latency_rows(args)
+    rows = [] if args.bus_only else latency_rows(args.latency_calls) + training_rows(args.train_steps, args.threads)
+    rows += bus_latency_rows(args)
     print(f"torch {torch.__version__}, {args.threads} thread(s), in-process, CPU\n")
     print(markdown(rows))
     if args.sim:

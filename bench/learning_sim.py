@@ -1,7 +1,5 @@
-"""Rows of bench/learning.py that need the sim and the bus.
+"""Rows of bench/learning.py that need the sim.
 
-* Policy chunk latency through the policy server (a separate process), beside in-process, batch 1
-  and 8 concurrent clients.
 * Success of BC task policies from 10 to 400 expert demos (20 evaluation rollouts each), each
   skill's success from perturbed starts (20 each), and the value model's trigger accuracy on
   held-out labelled rollouts — the numbers that pick initial policies imperfect like the paper's.
@@ -9,27 +7,17 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import threading
-import time
 from pathlib import Path
-
-import numpy as np
 
 from services.improve.config import SEED_BASE, ImproveConfig
 from services.improve.initial import labelled_rollouts, skill_demos
 from services.learning import load_checkpoint
-from services.serving.clients import PolicyClient
 from services.shooter.evaluate import evaluate
 from services.shooter.loop import ShootingParams
 from services.shooter.metrics import bootstrap
 from services.sim.robot import SimRobot
 from services.trainer.data import DataPart
 from services.trainer.jobs import TrainJob, run
-from shared.bus import Bus, BusConfig
-from shared.messages import Command, Reply
-from shared.ports import free_port
 from sim import demos
 from sim.env import Env
 from sim.experts.perturb import make_stage_start
@@ -43,82 +31,6 @@ HOLD_NOTE = "(+ c x skill_exec actions)"
 def _train(kind: str, parts, out: Path, steps: int, **job) -> str:
     return str(run(TrainJob(kind=kind, data=tuple(parts), out=str(out), train={
         "steps": steps, "batch_size": 256, "num_threads": 2, "progress": False}, **job)).checkpoint_path)
-
-
-COOL_GAP_S = 0.002  # idle time before each call of the "cooled" in-process row
-
-
-def bus_latency(checkpoint: str, calls: int, make_obs, block: int = 100) -> list[tuple[str, int, float, float]]:
-    """(transport, batch, p50 ms, p99 ms) in-process and through a policy server process: one client in
-    blocks of ``block`` calls interleaved with in-process blocks (machine noise hits both alike; a block
-    long enough that the first calls after a switch, on cold caches, do not set the median), then 8
-    concurrent clients.
-
-    Two more rows split the bus call: the server's own time in its model (batch wait + forward, from
-    its ``info``), and in-process calls made ``COOL_GAP_S`` apart. On this shared VM a forward pass
-    that follows an idle gap runs up to ~2x slower than back-to-back ones, whether the gap is slept or
-    busy-waited (other tenants evict the weights from the caches meanwhile), and a server's forward
-    always follows one; so "bus adds" is the caller's latency minus the server's model time, not
-    minus the back-to-back in-process figure."""
-    policy = load_checkpoint(checkpoint, kind="policy")
-    obs = make_obs()
-
-    def timed(sample, n: int, gap_s: float = 0.0) -> list[float]:
-        out = []
-        for _ in range(n):
-            if gap_s:
-                time.sleep(gap_s)
-            started = time.perf_counter()
-            sample(obs)
-            out.append(time.perf_counter() - started)
-        return out
-
-    port = free_port()
-    server = subprocess.Popen([sys.executable, "-m", "services.policy", "--run-id", "bench-learn", "--checkpoint",
-                               checkpoint, "--listen", f"tcp/127.0.0.1:{port}", "--task", "stack3"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        with Bus(BusConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=("tcp/127.0.0.1:0",)), "bench-learn") as bus:
-            clients = [PolicyClient(bus, bus.keys.policy("stack3")) for _ in range(8)]
-            if not clients[0].wait_available(60):
-                raise RuntimeError("policy server did not start")
-            for c in clients:
-                timed(c.sample, 20)
-            timed(policy.sample, 20)
-            local, cooled, remote = [], [], []
-            for _ in range(max(1, calls // block)):
-                local += timed(policy.sample, block)
-                cooled += timed(policy.sample, block // 2, gap_s=COOL_GAP_S)
-                remote += timed(clients[0].sample, block)
-            info = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(
-                Command(name="info")).data
-            served = info["model_latency"]
-            rows = [("in-process", 1, *_ms(local)), (f"in-process, {COOL_GAP_S * 1e3:g} ms idle before each", 1,
-                                                       *_ms(cooled)),
-                    (f"server's model time (its last {served['requests']} requests)", 1, served["p50_ms"],
-                     served["p99_ms"]),
-                    ("bus (1 client)", 1, *_ms(remote))]
-            samples: list[float] = []
-            per_client = calls // len(clients) + 1
-
-            def hammer(client, samples=samples, n=per_client):
-                samples.extend(timed(client.sample, n))
-
-            threads = [threading.Thread(target=hammer, args=(c,)) for c in clients]
-            for t in threads:
-                t.start()
-            for t in threads:
-                t.join()
-            rows.append(("bus (8 concurrent clients)", 8, *_ms(samples)))
-    finally:
-        server.terminate()
-        server.wait(timeout=20)
-    return rows
-
-
-def _ms(samples: list[float]) -> tuple[float, float]:
-    arr = np.asarray(samples) * 1e3
-    return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
 
 
 def skill_success(task: str, checkpoint: str, seeds: int = 20,
