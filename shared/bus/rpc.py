@@ -22,7 +22,6 @@ import queue
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any, Generic, TypeVar
@@ -41,10 +40,6 @@ REQUEST_SUFFIX = "_req"
 REPLY_SUFFIX = "_rep"
 CLIENT_ID_BYTES = 16
 LIVENESS_POLL_S = 0.05  # while waiting for a reply, how often to check the deadline and the server
-RECENT_CALLS = 8  # a caller expects its reply as soon as the fastest of this many recent ones came back:
-FAST_REPLY_S = 0.00045  # sooner than this: it spins from the start
-SPIN_LEAD_S = 0.0006  # later (a model call): it blocks until this long before then, and spins from there
-SPIN_S = 0.002  # for this long at most
 MAX_REPLY_PUBLISHERS = 256  # per served key: one per client that used the stream transport
 
 
@@ -119,21 +114,22 @@ class _Inbox:
     """Where a caller's replies land: Zenoh's receive thread puts them in a queue the caller waits on.
 
     The reply callback runs on Zenoh's own receive thread (``indirect=False``: no hand-off to a
-    Python thread of zenoh-python's) and only enqueues. A caller polls the queue yielding the CPU
-    for up to ``SPIN_S`` around the time its reply is due (a spinning CPU takes its reply without a
-    wake-up): from the start when its server answers fast; for a slow server (a model call) it
-    blocks on the queue until ``SPIN_LEAD_S`` before the fastest recent reply came, burning no CPU
-    the server needs meanwhile. Otherwise it blocks: it wakes the moment the reply arrives, and
-    every ``LIVENESS_POLL_S`` to check its deadline and its server (a signal handler runs then too).
+    Python thread of zenoh-python's) and only enqueues. The caller blocks on the queue: it wakes the
+    moment the reply arrives, and every ``LIVENESS_POLL_S`` to check its deadline and its server (a
+    signal handler runs then too).
 
-    It replaced sleep-polling (0.2 ms sleeps after the spin, and sleeping through the known part of a
-    slow call). On a 2-core VM where waking the other vCPU took ~0.1 ms (a pipe ping-pong: 7 us on one
-    CPU, 86-195 us across), the old code and blocking alone alternated three times: ``bench/bus.py``'s
-    stream call p50 0.45-2.47 -> 0.68-0.73 ms, p99 8.8-15 -> 2.9-4.2; a sim's lock-step step p50
-    7.3-9.1 -> 4.3-5.1 ms. Once the host was quiet (46-57 us across), blocking alone lost to the spin on
-    fast calls (0.33 against 0.22 ms), hence the spin first. Blocking through the known part of a
-    policy call and spinning at its end took the ms ``bench/learning.py``'s one client adds to the
-    server's model time from 0.49-0.72 to 0.39-0.41 (three alternations, one day).
+    It does not spin. Earlier stops had callers poll the queue yielding the CPU for up to 2 ms around
+    the time their reply was due: a spinning CPU takes its reply without a wake-up, which saved
+    ~0.1 ms a call on a quiet machine. But the spinner holds a CPU that its server's and Zenoh's
+    threads need for that very reply, and the shooting loop runs on a loaded machine. On this 2-core
+    VM, with every service a process, a Stack-3 round's 320 shooting rollouts (two robots) collected
+    in 119-135 s blocking (six runs, 300-340 Hz per robot) against 138-184 s spinning (four runs,
+    interleaved; 220-293 Hz), the same rollouts to the bit; a spin kept only while it measured
+    faster for its own caller got 120-167 s (four runs): the CPU a spin takes from the other
+    processes is not in its own latency. With two busy processes beside it a policy call took
+    4.0 ms spinning against 1.9 ms blocked. On a quiet machine ``bench/bus.py``'s stream call is
+    0.25 ms blocked against 0.16-0.21 spinning, the same ratio to the websocket (1.07-1.08 against
+    1.04-1.22).
     """
 
     FINAL = object()  # a finalised query: no more replies will come
@@ -146,42 +142,12 @@ class _Inbox:
         drop = (lambda: self._queue.put(self.FINAL)) if final else None
         return zenoh.handlers.Callback(self._queue.put, drop, indirect=False)
 
-    def get(self, until: float, spin: tuple[float, float] = (0.0, 0.0)) -> Any:
+    def get(self, until: float) -> Any:
         """The next delivery, or None once ``LIVENESS_POLL_S`` (or the time left to ``until``) passes."""
-        spin_from, spin_until = spin
-        now = time.monotonic()
-        if now < spin_from:
-            try:
-                return self._queue.get(timeout=min(spin_from - now, LIVENESS_POLL_S, max(0.0, until - now)))
-            except queue.Empty:
-                if time.monotonic() < spin_from:
-                    return None  # a liveliness check is due first
-        while spin_from <= time.monotonic() < spin_until:
-            try:
-                return self._queue.get_nowait()
-            except queue.Empty:
-                os.sched_yield()
         try:
             return self._queue.get(timeout=max(0.0, min(LIVENESS_POLL_S, until - time.monotonic())))
         except queue.Empty:
             return None
-
-
-class _SpinPlan:
-    """When a caller spins, from how fast its recent replies came back: (from, until), monotonic s."""
-
-    def __init__(self) -> None:
-        self._recent: deque[float] = deque(maxlen=RECENT_CALLS)
-
-    def spin(self, started: float) -> tuple[float, float]:
-        expected = min(self._recent, default=0.0)  # a new caller: as if its server answered fast
-        if expected < FAST_REPLY_S:
-            return started, started + SPIN_S
-        spin_from = started + expected - SPIN_LEAD_S
-        return spin_from, spin_from + SPIN_S
-
-    def replied(self, elapsed: float) -> None:
-        self._recent.append(elapsed)
 
 
 class Client(ABC, Generic[R]):
@@ -225,22 +191,19 @@ class QueryClient(Client[R]):
             key, target=zenoh.QueryTarget.BEST_MATCHING, timeout=timeout,
             consolidation=zenoh.ConsolidationMode.NONE,
         )
-        self._plan = _SpinPlan()
 
     def call(self, request: Message) -> R:
         payload = encode(request)
         inbox = _Inbox()
         started = time.monotonic()
-        spin = self._plan.spin(started)
         # Zenoh finalises every query by its own timeout; the margin only guards against a lost finalisation.
         until = started + self.timeout + LIVENESS_POLL_S
         self._querier.get(payload=payload, handler=inbox.handler(final=True))
-        while (reply := inbox.get(until, spin)) is not _Inbox.FINAL:
+        while (reply := inbox.get(until)) is not _Inbox.FINAL:
             if reply is None:
                 if time.monotonic() >= until:
                     break
                 continue
-            self._plan.replied(time.monotonic() - started)
             if reply.ok is not None:
                 return _raise_if_error(decode(reply.ok.payload.to_bytes(), self.reply_type), self.service)
             return _raise_if_error(self._error_of(reply.err.payload.to_bytes(), started), self.service)
@@ -293,7 +256,7 @@ class StreamClient(Client[R]):
         self._client_id = os.urandom(CLIENT_ID_BYTES)
         self._counter = itertools.count()
         self._lock = threading.Lock()
-        self._inbox, self._plan = _Inbox(), _SpinPlan()
+        self._inbox = _Inbox()
         self._replies = session.declare_subscriber(reply_key(key, self._client_id), self._inbox.handler())
         self._publisher = session.declare_publisher(
             request_key(key), express=True, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -306,12 +269,10 @@ class StreamClient(Client[R]):
             started = time.monotonic()
             deadline, next_check = started + self.timeout, started + LIVENESS_POLL_S
             self._publisher.put(encode(request), attachment=self._client_id + correlation)
-            spin = self._plan.spin(started)
             while True:
-                reply = self._inbox.get(min(deadline, next_check), spin)
+                reply = self._inbox.get(min(deadline, next_check))
                 if reply is not None:
                     if reply.attachment is not None and reply.attachment.to_bytes() == correlation:
-                        self._plan.replied(time.monotonic() - started)
                         return _raise_if_error(decode(reply.payload.to_bytes(), self.reply_type), self.service)
                     continue  # the late reply of an earlier call that timed out
                 now = time.monotonic()
