@@ -153,18 +153,22 @@ def bus_latency_rows(args: argparse.Namespace) -> list[Row]:
     shown = [
         ("in-process", "in-process", 1, ""),
         ("in-process cooled", f"in-process, {COOL_GAP_S * 1e3:g} ms idle before each", 1, ""),
-        ("bus model", "policy server's model time (batch wait + forward)", 1, ""),
+        ("bus model", f"policy server's model time, batch wait + forward (its last {t['bus model'].requests} "
+                      "requests)", 1, ""),
         ("bus", "bus (1 client)", 1,
-         f"bus adds {bus_adds:.2f} ms to its server's model time: <= bare round trip {t['bare round trip'].p50:.2f} ms "
-         f"{'yes' if bus_adds <= t['bare round trip'].p50 else 'NO'}; {t['bus'].p50 / t['websocket'].p50:.2f} x websocket"),
-        ("websocket model", "websocket server's model time (forward)", 1, ""),
+         f"target: bus adds ({bus_adds:.2f} ms over its server's model time) <= bare round trip "
+         f"({t['bare round trip'].p50:.2f} ms): {'yes' if bus_adds <= t['bare round trip'].p50 else 'NO'}; "
+         f"{t['bus'].p50 / t['websocket'].p50:.2f} x websocket"),
+        ("websocket model", f"websocket server's model time, forward (its last {t['websocket model'].requests} "
+                            "requests)", 1, ""),
         ("websocket", "openpi-style websocket server, same checkpoint (1 client)", 1,
          f"websocket adds {ws_adds:.2f} ms to its server's model time"),
         ("bare round trip", "bare round trip (bench/bus.py's zenoh server, fixed reply, 55 kB request)", 1, ""),
         ("bus 8 clients", "bus (8 concurrent clients)", 8, ""),
     ]
     return [Row(f"policy chunk p50 / p99 ms, {label}", "state", batch, t[key].p50, "ms",
-                f"p99 {t[key].p99:.2f}" + (f"; {note}" if note else ""), f"{t[key].p50 / base:.2f} x in-process")
+                f"p99 {t[key].p99:.2f}" + (f"; {note}" if note else ""),
+                "-" if key == "bare round trip" else f"{t[key].p50 / base:.2f} x in-process")
             for key, label, batch, note in shown]
 
 
@@ -190,7 +194,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     rows = [] if args.bus_only else latency_rows(args.latency_calls) + training_rows(args.train_steps, args.threads)
     rows += bus_latency_rows(args)
-    print(f"torch {torch.__version__}, {args.threads} thread(s), in-process, CPU\n")
+    print(f"torch {torch.__version__}, {args.threads} thread(s), CPU\n")
     print(markdown(rows))
     if args.sim:
         from learning_sim import sim_rows

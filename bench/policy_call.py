@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import select
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -45,12 +47,14 @@ RUN_ID = "bench-policy-call"
 TASK = "stack3"
 NOISE_SCALE = 1.0  # the policy server's default noise_scale, so both servers draw alike
 TORCH_THREADS = 1  # the policy server's default torch_threads
+START_TIMEOUT_S = 60.0  # a server child that is not serving by then has failed
 
 
 @dataclass(frozen=True)
 class Timing:
     p50: float  # ms
     p99: float  # ms
+    requests: int = 0  # a server's model time: over how many of its last requests (warm-up calls included)
 
 
 def _ms(samples: list[float]) -> Timing:
@@ -85,8 +89,12 @@ def serve_websocket_policy(checkpoint: str, port: int) -> None:
     async def handle(ws) -> None:
         async for data in ws:
             message = decode(data)
-            reply = Reply(data={"model_latency": model_time.summary()}) if isinstance(message, Command) \
-                else infer(message)
+            if isinstance(message, Command):
+                reply = Reply(data={"model_latency": model_time.summary()})
+            elif isinstance(message, PolicyRequest):
+                reply = infer(message)
+            else:
+                raise TypeError(f"the websocket policy server takes a PolicyRequest or a Command, not {type(message).__name__}")
             await ws.send(encode(reply))
 
     async def main() -> None:
@@ -98,10 +106,13 @@ def serve_websocket_policy(checkpoint: str, port: int) -> None:
 
 
 def _start(argv: list[str], what: str) -> subprocess.Popen:
+    """A bench server child, once it has printed "ready" (within ``START_TIMEOUT_S``)."""
     proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, text=True)
-    if "ready" not in (proc.stdout.readline() if proc.stdout else ""):
+    ready, _, _ = select.select([proc.stdout], [], [], START_TIMEOUT_S)
+    if not ready or "ready" not in proc.stdout.readline():
         proc.kill()
-        raise RuntimeError(f"the {what} did not start")
+        proc.wait()
+        raise RuntimeError(f"the {what} did not start within {START_TIMEOUT_S:g} s")
     return proc
 
 
@@ -116,7 +127,7 @@ def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict
 
     policy = load_checkpoint(checkpoint, kind="policy").eval()
     obs = make_obs()
-    request = PolicyRequest(observation=to_observation(obs), instruction=obs["instruction"])
+    instruction = obs["instruction"]
     bare_request = bench_bus.make_request()
 
     def timed(call: Callable[[], object], n: int, gap_s: float = 0.0) -> list[float]:
@@ -130,9 +141,10 @@ def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict
         return out
 
     port, ws_port, bare_port = free_port(), free_port(), free_port()
+    server_log = tempfile.TemporaryFile(mode="w+")
     servers = [subprocess.Popen([sys.executable, "-m", "services.policy", "--run-id", RUN_ID, "--checkpoint",
                                  checkpoint, "--listen", f"tcp/127.0.0.1:{port}", "--task", TASK],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+                                stdout=subprocess.DEVNULL, stderr=server_log)]
     try:
         servers.append(_start([__file__, "--serve-websocket", checkpoint, "--port", str(ws_port)],
                               "websocket policy server"))
@@ -144,11 +156,15 @@ def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict
             bare = Keys(bench_bus.RUN_ID).policy("bench")  # bench/bus.py's server keeps its own run id
             clients = [PolicyClient(bus, bus.keys.policy(TASK)) for _ in range(8)]
             bare_client = bus.client(bare, ActionChunk, "policy", timeout=5.0, transport="stream")
-            if not clients[0].wait_available(60) or not bare_client.wait_available(10):
-                raise RuntimeError("the policy server or the bare zenoh server did not come up")
+            if not clients[0].wait_available(START_TIMEOUT_S):
+                server_log.seek(0)
+                raise RuntimeError(f"the policy server did not come up; its log ends:\n{server_log.read()[-2000:]}")
+            if not bare_client.wait_available(START_TIMEOUT_S):
+                raise RuntimeError("bench/bus.py's zenoh server is not reachable")
 
-            def ws_call(message=request) -> object:
-                ws.send(encode(message))
+            def ws_call(message: Command | None = None) -> object:
+                # the request is built from the observation dict on every call, as PolicyClient.sample does
+                ws.send(encode(message or PolicyRequest(observation=to_observation(obs), instruction=instruction)))
                 return decode(ws.recv())
 
             variants: dict[str, Callable[[], object]] = {
@@ -171,8 +187,8 @@ def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict
                 Command(name="info")).data["model_latency"]
             ws_served = ws_call(Command(name="info")).data["model_latency"]
             out = {name: _ms(s) for name, s in samples.items()}
-            out["bus model"] = Timing(served["p50_ms"], served["p99_ms"])
-            out["websocket model"] = Timing(ws_served["p50_ms"], ws_served["p99_ms"])
+            out["bus model"] = Timing(served["p50_ms"], served["p99_ms"], served["requests"])
+            out["websocket model"] = Timing(ws_served["p50_ms"], ws_served["p99_ms"], ws_served["requests"])
 
             concurrent: list[float] = []
             per_client = calls // len(clients) + 1
@@ -187,6 +203,7 @@ def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict
                 t.join()
             out["bus 8 clients"] = _ms(concurrent)
     finally:
+        server_log.close()
         for proc in servers:
             proc.terminate()
         for proc in servers:

@@ -128,8 +128,8 @@ class _Inbox:
     faster for its own caller got 120-167 s (four runs): the CPU a spin takes from the other
     processes is not in its own latency. With two busy processes beside it a policy call took
     4.0 ms spinning against 1.9 ms blocked. On a quiet machine ``bench/bus.py``'s stream call is
-    0.25 ms blocked against 0.16-0.21 spinning, the same ratio to the websocket (1.07-1.08 against
-    1.04-1.22).
+    0.25 ms blocked against 0.16-0.21 spinning, and its ratio to the websocket is within the same
+    noise (1.07-1.08 against 1.04-1.22; issue 2's target of <= 1.0 missed either way).
     """
 
     FINAL = object()  # a finalised query: no more replies will come

@@ -25,4 +25,5 @@ def test_a_wait_returns_for_the_liveliness_check():
     inbox = rpc._Inbox()
     now = time.monotonic()
     assert inbox.get(until=now + 5.0) is None
-    assert time.monotonic() - now < rpc.LIVENESS_POLL_S + 0.2
+    waited = time.monotonic() - now
+    assert 0.9 * rpc.LIVENESS_POLL_S <= waited < rpc.LIVENESS_POLL_S + 0.2  # it blocked, then came back
