@@ -18,6 +18,7 @@ import argparse
 import asyncio
 import math
 import os
+import select
 import subprocess
 import sys
 import threading
@@ -43,6 +44,7 @@ RUN_ID = "bench-bus"
 REPLY_ACTIONS = np.zeros((16, 7), np.float32)
 FRAME_POOL = 256  # distinct camera frames a stream cycles through
 END_STEP = 10**6  # the step of the frame that closes a zenoh stream window
+START_TIMEOUT_S = 60.0  # a server child that is not serving by then has failed
 STREAM_QUEUE = 8192  # the every-frame subscription's queue: a window's backlog must fit in it
 
 
@@ -105,9 +107,20 @@ def serve_zenoh(port: int) -> None:
     threading.Event().wait()
 
 
-def serve_websocket(port: int) -> None:
+def run_websocket_server(handle, port: int) -> None:
+    """Serve ``handle`` (an asyncio websocket handler) on loopback ``port`` until killed, as openpi's
+    server does: no compression, no size limit; prints "ready" once listening."""
     import websockets.asyncio.server as ws_server
 
+    async def main() -> None:
+        async with ws_server.serve(handle, "127.0.0.1", port, compression=None, max_size=None):
+            print("ready", flush=True)
+            await asyncio.Future()
+
+    asyncio.run(main())
+
+
+def serve_websocket(port: int) -> None:
     rendered = rendered_frames()
 
     async def handle(ws) -> None:
@@ -123,12 +136,7 @@ def serve_websocket(port: int) -> None:
             else:
                 await ws.send(encode(policy_handler(message)))
 
-    async def main() -> None:
-        async with ws_server.serve(handle, "127.0.0.1", port, compression=None, max_size=None):
-            print("ready", flush=True)
-            await asyncio.Future()
-
-    asyncio.run(main())
+    run_websocket_server(handle, port)
 
 
 # --- clients --------------------------------------------------------------------------------
@@ -138,22 +146,31 @@ def percentiles(samples: list[float]) -> tuple[float, float]:
     return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
 
 
-def timed_calls(call, n: int) -> list[float]:
+def timed_calls(call, n: int, gap_s: float = 0.0) -> list[float]:
+    """Seconds each of ``n`` calls took (``gap_s``: idle time before each, not timed)."""
     out = []
     for _ in range(n):
+        if gap_s:
+            time.sleep(gap_s)
         t0 = time.perf_counter()
         call()
         out.append(time.perf_counter() - t0)
     return out
 
 
-def start_server(kind: str, port: int) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, __file__, "--serve", kind, "--port", str(port)],
-                            stdout=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()
-    if "ready" not in line:
-        raise RuntimeError(f"{kind} server failed to start")
+def start_ready(argv: list[str], what: str) -> subprocess.Popen:
+    """A bench server child (``python argv...``), once it has printed "ready" (within ``START_TIMEOUT_S``)."""
+    proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, text=True)
+    ready, _, _ = select.select([proc.stdout], [], [], START_TIMEOUT_S)
+    if not ready or "ready" not in proc.stdout.readline():
+        proc.kill()
+        proc.wait()
+        raise RuntimeError(f"the {what} did not start within {START_TIMEOUT_S:g} s")
     return proc
+
+
+def start_server(kind: str, port: int) -> subprocess.Popen:
+    return start_ready([__file__, "--serve", kind, "--port", str(port)], f"{kind} server")
 
 
 def zenoh_latest_window(bus: Bus, seconds: float) -> tuple[float, float, float]:

@@ -24,8 +24,6 @@ follows one; so "adds" is not the caller's latency minus the back-to-back in-pro
 from __future__ import annotations
 
 import argparse
-import asyncio
-import select
 import subprocess
 import sys
 import tempfile
@@ -34,6 +32,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import bus as bench_bus  # bench/bus.py: the bare server, the websocket server loop, the timing helpers
 import numpy as np
 
 from services.serving.clients import PolicyClient, to_observation
@@ -47,7 +46,6 @@ RUN_ID = "bench-policy-call"
 TASK = "stack3"
 NOISE_SCALE = 1.0  # the policy server's default noise_scale, so both servers draw alike
 TORCH_THREADS = 1  # the policy server's default torch_threads
-START_TIMEOUT_S = 60.0  # a server child that is not serving by then has failed
 
 
 @dataclass(frozen=True)
@@ -58,15 +56,13 @@ class Timing:
 
 
 def _ms(samples: list[float]) -> Timing:
-    arr = np.asarray(samples) * 1e3
-    return Timing(float(np.percentile(arr, 50)), float(np.percentile(arr, 99)))
+    return Timing(*bench_bus.percentiles(samples))
 
 
 def serve_websocket_policy(checkpoint: str, port: int) -> None:
     """An openpi-style policy server of ``checkpoint``: one asyncio websocket, each message a
     PolicyRequest answered with an ActionChunk; a Command answers with its model time."""
     import torch
-    import websockets.asyncio.server as ws_server
 
     from services.learning import load_checkpoint
     from services.serving.chunks import check_against, observation_dict, sample_chunks
@@ -97,30 +93,13 @@ def serve_websocket_policy(checkpoint: str, port: int) -> None:
                 raise TypeError(f"the websocket policy server takes a PolicyRequest or a Command, not {type(message).__name__}")
             await ws.send(encode(reply))
 
-    async def main() -> None:
-        async with ws_server.serve(handle, "127.0.0.1", port, compression=None, max_size=None):
-            print("ready", flush=True)
-            await asyncio.Future()
-
-    asyncio.run(main())
-
-
-def _start(argv: list[str], what: str) -> subprocess.Popen:
-    """A bench server child, once it has printed "ready" (within ``START_TIMEOUT_S``)."""
-    proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, text=True)
-    ready, _, _ = select.select([proc.stdout], [], [], START_TIMEOUT_S)
-    if not ready or "ready" not in proc.stdout.readline():
-        proc.kill()
-        proc.wait()
-        raise RuntimeError(f"the {what} did not start within {START_TIMEOUT_S:g} s")
-    return proc
+    bench_bus.run_websocket_server(handle, port)
 
 
 def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict],
                         block: int = 100) -> dict[str, Timing]:
     """p50 / p99 ms of every way of calling the policy above, keyed: ``in-process``, ``in-process cooled``,
     ``bus``, ``bus model``, ``websocket``, ``websocket model``, ``bare round trip``, ``bus 8 clients``."""
-    import bus as bench_bus
     from websockets.sync.client import connect
 
     from services.learning import load_checkpoint
@@ -130,36 +109,25 @@ def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict
     instruction = obs["instruction"]
     bare_request = bench_bus.make_request()
 
-    def timed(call: Callable[[], object], n: int, gap_s: float = 0.0) -> list[float]:
-        out = []
-        for _ in range(n):
-            if gap_s:
-                time.sleep(gap_s)
-            started = time.perf_counter()
-            call()
-            out.append(time.perf_counter() - started)
-        return out
-
     port, ws_port, bare_port = free_port(), free_port(), free_port()
     server_log = tempfile.TemporaryFile(mode="w+")
     servers = [subprocess.Popen([sys.executable, "-m", "services.policy", "--run-id", RUN_ID, "--checkpoint",
                                  checkpoint, "--listen", f"tcp/127.0.0.1:{port}", "--task", TASK],
                                 stdout=subprocess.DEVNULL, stderr=server_log)]
     try:
-        servers.append(_start([__file__, "--serve-websocket", checkpoint, "--port", str(ws_port)],
-                              "websocket policy server"))
-        servers.append(_start([bench_bus.__file__, "--serve", "zenoh", "--port", str(bare_port)],
-                              "bare zenoh server of bench/bus.py"))
+        servers.append(bench_bus.start_ready([__file__, "--serve-websocket", checkpoint, "--port", str(ws_port)],
+                                             "websocket policy server"))
+        servers.append(bench_bus.start_server("zenoh", bare_port))  # the bare round trip
         endpoints = (f"tcp/127.0.0.1:{port}", f"tcp/127.0.0.1:{bare_port}")
         with Bus(BusConfig(connect=endpoints, listen=("tcp/127.0.0.1:0",)), RUN_ID) as bus, \
                 connect(f"ws://127.0.0.1:{ws_port}", compression=None, max_size=None) as ws:
             bare = Keys(bench_bus.RUN_ID).policy("bench")  # bench/bus.py's server keeps its own run id
             clients = [PolicyClient(bus, bus.keys.policy(TASK)) for _ in range(8)]
             bare_client = bus.client(bare, ActionChunk, "policy", timeout=5.0, transport="stream")
-            if not clients[0].wait_available(START_TIMEOUT_S):
+            if not clients[0].wait_available(bench_bus.START_TIMEOUT_S):
                 server_log.seek(0)
                 raise RuntimeError(f"the policy server did not come up; its log ends:\n{server_log.read()[-2000:]}")
-            if not bare_client.wait_available(START_TIMEOUT_S):
+            if not bare_client.wait_available(bench_bus.START_TIMEOUT_S):
                 raise RuntimeError("bench/bus.py's zenoh server is not reachable")
 
             def ws_call(message: Command | None = None) -> object:
@@ -174,15 +142,16 @@ def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict
                 "bare round trip": lambda: bare_client.call(bare_request),
             }
             for c in clients:
-                timed(lambda c=c: c.sample(obs), 20)
+                bench_bus.timed_calls(lambda c=c: c.sample(obs), 20)
             for call in variants.values():
-                timed(call, 20)
+                bench_bus.timed_calls(call, 20)
             samples: dict[str, list[float]] = {name: [] for name in [*variants, "in-process cooled"]}
             for b in range(max(1, calls // block)):
                 order = list(variants) if b % 2 == 0 else list(variants)[::-1]
                 for name in order:
-                    samples[name] += timed(variants[name], block)
-                samples["in-process cooled"] += timed(variants["in-process"], block // 2, gap_s=COOL_GAP_S)
+                    samples[name] += bench_bus.timed_calls(variants[name], block)
+                samples["in-process cooled"] += bench_bus.timed_calls(variants["in-process"], block // 2,
+                                                                      gap_s=COOL_GAP_S)
             served = bus.client(bus.keys.service_op("policy", "0", "info"), Reply, "policy").call(
                 Command(name="info")).data["model_latency"]
             ws_served = ws_call(Command(name="info")).data["model_latency"]
@@ -194,7 +163,7 @@ def policy_call_timings(checkpoint: str, calls: int, make_obs: Callable[[], dict
             per_client = calls // len(clients) + 1
 
             def hammer(client: PolicyClient) -> None:
-                concurrent.extend(timed(lambda: client.sample(obs), per_client))
+                concurrent.extend(bench_bus.timed_calls(lambda: client.sample(obs), per_client))
 
             threads = [threading.Thread(target=hammer, args=(c,)) for c in clients]
             for t in threads:
