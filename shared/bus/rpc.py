@@ -203,6 +203,10 @@ class QueryClient(Client[R]):
             if reply is None:
                 if time.monotonic() >= until:
                     break
+                if not self.available:
+                    # The query went to a server that died before answering (a kill -9 as the query left):
+                    # Zenoh would hold it to its own timeout. Notice the server is gone instead.
+                    raise ServiceUnavailable(self.key, self.service, "the server went away")
                 continue
             if reply.ok is not None:
                 return _raise_if_error(decode(reply.ok.payload.to_bytes(), self.reply_type), self.service)

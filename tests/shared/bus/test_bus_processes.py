@@ -141,6 +141,17 @@ def test_kill_9_of_server_fails_next_request_within_one_second(bus, peer, transp
     assert time.monotonic() - started < 1.0
 
 
+@TRANSPORTS
+def test_kill_9_of_server_with_the_request_in_flight_fails_it_within_one_second(bus, peer, transport):
+    """The server dies holding the request: the caller is told, not left to its 5 s timeout."""
+    client = policy_client(bus, timeout=5.0, transport=transport)
+    threading.Timer(0.2, os.kill, (peer.pid, signal.SIGKILL)).start()
+    started = time.monotonic()
+    with pytest.raises(ServiceUnavailable, match="went away|answered"):
+        client.call(request("sleep:5"))
+    assert time.monotonic() - started < 1.2
+
+
 def test_lossless_stream_delivers_every_message_in_order(bus):
     sub = bus.subscribe(bus.keys.obs("r0"), Observation, mode="queue", capacity=1000)
     time.sleep(0.3)
