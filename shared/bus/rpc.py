@@ -267,26 +267,23 @@ class StreamClient(Client[R]):
 
     def call(self, request: Message) -> R:
         with self._lock:
-            if not self._publisher.matching_status.matching:
+            if not self.available:
                 raise ServiceUnavailable(self.key, self.service)
             correlation = next(self._counter).to_bytes(8, "little")
-            started = time.monotonic()
-            deadline, next_check = started + self.timeout, started + LIVENESS_POLL_S
+            deadline = time.monotonic() + self.timeout
             self._publisher.put(encode(request), attachment=self._client_id + correlation)
             while True:
-                reply = self._inbox.get(min(deadline, next_check))
-                if reply is not None:
-                    if reply.attachment is not None and reply.attachment.to_bytes() == correlation:
-                        return _raise_if_error(decode(reply.payload.to_bytes(), self.reply_type), self.service)
-                    continue  # the late reply of an earlier call that timed out
-                now = time.monotonic()
-                if now >= next_check:
+                reply = self._inbox.get(deadline)  # None at least every LIVENESS_POLL_S
+                if reply is None:
                     # A server that dies mid-request never replies: notice it, do not wait out the timeout.
-                    if not self._publisher.matching_status.matching:
+                    if not self.available:
                         raise ServiceUnavailable(self.key, self.service, "the server went away")
-                    next_check = now + LIVENESS_POLL_S
-                if now >= deadline:
-                    raise RequestTimeout(self.key, self.service, self.timeout)
+                    if time.monotonic() >= deadline:
+                        raise RequestTimeout(self.key, self.service, self.timeout)
+                    continue
+                if reply.attachment is not None and reply.attachment.to_bytes() == correlation:
+                    return _raise_if_error(decode(reply.payload.to_bytes(), self.reply_type), self.service)
+                # otherwise the late reply of an earlier call that timed out: wait on
 
     @property
     def available(self) -> bool:
